@@ -1,0 +1,261 @@
+"""Request and response models of the occrisk HTTP API v1: the wire format, defined once.
+
+The service validates requests with these models and serialises responses with
+them; the client builds requests and parses responses with the same classes.
+Units: metres, radians, seconds; covariances in the squared units of their vector.
+Matrices are lists of rows. Checks that need the motion model (dimensions,
+symmetry, positive semi-definiteness) are made by the service, which reports them
+as 422 errors with the offending field's ``loc``.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Probability = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
+Vector = list[Finite]
+Matrix = list[list[Finite]]
+Point = Annotated[list[Finite], Field(min_length=2, max_length=2)]
+Interval = Annotated[list[float], Field(min_length=2, max_length=2)]
+AnalyticKind = Literal["exact", "upper_bound", "estimate"]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# --------------------------------------------------------------------------- requests
+
+
+class Motion(_Model):
+    """Motion model and time step. ``A``/``B`` only for ``linear``; ``parameters``
+    sets nominal parameter values (e.g. ``{"wheelbase": 2.5}``, required for ``bicycle``
+    unless the wheelbase is declared uncertain in ``robot.parameters``)."""
+
+    model: Literal["unicycle", "bicycle", "point", "linear"]
+    dt: Positive
+    A: Matrix | None = None
+    B: Matrix | None = None
+    parameters: dict[str, Finite] = Field(default_factory=dict)
+
+
+class GaussianBelief(_Model):
+    """Initial belief N(mean, cov); ``cov`` may be singular (e.g. all zeros)."""
+
+    mean: Vector
+    cov: Matrix
+
+
+class UncertainParameters(_Model):
+    """Epistemic parameters theta ~ N(mean, cov), constant along a trajectory."""
+
+    names: list[str] = Field(min_length=1)
+    mean: Vector
+    cov: Matrix
+
+
+class Circle(_Model):
+    type: Literal["circle"] = "circle"
+    radius: Positive
+
+
+class Rectangle(_Model):
+    """``length`` along the body x axis, ``width`` along y, centred; ``yaw`` (rad) is a
+    fixed rotation within the body frame (an obstacle's orientation)."""
+
+    type: Literal["rectangle"] = "rectangle"
+    length: Positive
+    width: Positive
+    yaw: Finite = 0.0
+
+
+class Polygon(_Model):
+    """Convex polygon, vertices in the body frame (relative to the pose / centre)."""
+
+    type: Literal["polygon"] = "polygon"
+    vertices: list[Point] = Field(min_length=3)
+    yaw: Finite = 0.0
+
+
+Shape = Annotated[Circle | Rectangle | Polygon, Field(discriminator="type")]
+
+
+class Robot(_Model):
+    motion: Motion
+    belief: GaussianBelief
+    process_noise: Matrix | None = None
+    control_noise: Matrix | None = None
+    parameters: UncertainParameters | None = None
+    shape: Shape
+
+
+class Obstacle(_Model):
+    """A static obstacle whose centre is N(mean, cov), drawn once per trajectory."""
+
+    id: str = Field(min_length=1)
+    shape: Shape
+    mean: Point
+    cov: Matrix = Field(default_factory=lambda: [[0.0, 0.0], [0.0, 0.0]])
+
+
+class Grid(_Model):
+    """Occupancy grid, row-major as ROS ``nav_msgs/OccupancyGrid``: index j*width + i is
+    the cell [ox + i h, ox + (i+1) h] x [oy + j h, oy + (j+1) h]. Give either
+    ``probabilities`` (in [0, 1]) or ROS ``occupancy`` (0..100 percent, -1 unknown,
+    which gets ``unknown_probability``)."""
+
+    id: str = Field(min_length=1)
+    origin: Point
+    resolution: Positive
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    probabilities: list[Probability] | None = None
+    occupancy: list[Annotated[int, Field(ge=-1, le=100)]] | None = None
+    unknown_probability: Probability = 0.5
+
+
+class Sensor(_Model):
+    """Range–bearing sensor to known landmarks with measurement noise R (2 x 2)."""
+
+    id: str = Field(min_length=1)
+    type: Literal["range_bearing"]
+    landmarks: list[Point] = Field(min_length=1)
+    noise: Matrix
+
+
+class MonteCarlo(_Model):
+    samples: int = Field(gt=0)
+    seed: int | None = Field(default=None, ge=0, lt=2**63)
+
+
+class PropagateRequest(_Model):
+    robot: Robot
+    controls: Matrix
+    sensors: list[Sensor] = Field(default_factory=list)
+
+
+class RiskRequest(PropagateRequest):
+    obstacles: list[Obstacle] = Field(default_factory=list)
+    grids: list[Grid] = Field(default_factory=list)
+    monte_carlo: MonteCarlo | None = None
+
+
+# -------------------------------------------------------------------------- responses
+
+
+class Moments(_Model):
+    mean: Matrix
+    cov: list[Matrix]
+
+
+class BeliefOut(_Model):
+    """Belief at t = 0..T: ``mean`` (T+1, n), ``cov`` (T+1, n, n). ``method`` says how:
+    ``exact`` (linear model) or ``linearized`` (first-order, EKF prediction)."""
+
+    mean: Matrix
+    cov: list[Matrix]
+    method: Literal["exact", "linearized"]
+    monte_carlo: Moments | None = None
+
+
+class PCollision(_Model):
+    """Per-state collision probabilities. ``analytic_kind`` qualifies ``analytic`` for
+    the Gaussian belief above; ``monte_carlo`` is the fraction of sampled trajectories
+    in collision at each state, with its Wilson 95% interval."""
+
+    analytic: list[float]
+    analytic_method: str
+    analytic_kind: AnalyticKind
+    analytic_lower_bound: list[float] | None = None
+    monte_carlo: list[float] | None = None
+    monte_carlo_ci95: list[Interval] | None = None
+
+
+class Relative(_Model):
+    """Relative position r = p_robot - c: mean (T+1, 2), cov (T+1, 2, 2)."""
+
+    mean: Matrix
+    cov: list[Matrix]
+
+
+class ObstacleRisk(_Model):
+    id: str
+    relative: Relative
+    p_collision: PCollision
+
+
+class GridRisk(_Model):
+    id: str
+    p_collision: PCollision
+
+
+class MeasurementOut(_Model):
+    """Predicted (range, bearing) mean (T+1, 2) and innovation covariance (T+1, 2, 2)."""
+
+    sensor: str
+    landmark: int
+    mean: Matrix
+    cov: list[Matrix]
+
+
+class TrajectoryPCollision(_Model):
+    upper_bound: float
+    upper_bound_method: str
+    lower_bound: float | None = None
+    lower_bound_method: str
+    monte_carlo: float | None = None
+    monte_carlo_ci95: Interval | None = None
+
+
+class TrajectoryRisk(_Model):
+    p_collision: TrajectoryPCollision
+
+
+class MonteCarloOut(_Model):
+    samples: int
+    seed: int
+    fcl_queries: int
+
+
+class PropagateResponse(_Model):
+    times: list[float]
+    belief: BeliefOut
+    measurements: list[MeasurementOut]
+
+
+class RiskResponse(PropagateResponse):
+    obstacles: list[ObstacleRisk]
+    grids: list[GridRisk]
+    trajectory: TrajectoryRisk
+    monte_carlo: MonteCarloOut | None = None
+
+
+class ModelInfo(_Model):
+    name: str
+    state: list[str]
+    control: list[str]
+    parameters: dict[str, float | None]
+    linear: bool
+    description: str
+
+
+class ModelsResponse(_Model):
+    motion_models: list[ModelInfo]
+    shapes: list[str]
+    sensors: list[str]
+
+
+class ErrorItem(_Model):
+    loc: list[str | int]
+    msg: str
+    type: str
+
+
+class ErrorResponse(_Model):
+    """Body of every 4xx/5xx answer."""
+
+    detail: list[ErrorItem]

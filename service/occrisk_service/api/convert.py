@@ -1,0 +1,217 @@
+"""Wire models -> engine objects, with every check that needs more than one field.
+
+Each failure is an ``InvalidInputError`` whose ``loc`` is the request path of the
+offending field, e.g. ``("body", "robot", "belief", "cov")``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import numpy as np
+
+from occrisk import wire
+
+from ..engine import grid as grid_mod
+from ..engine import motion, risk, shapes
+from ..engine.errors import InvalidInputError
+from ..engine.gaussian import as_covariance
+from ..engine.obstacles import Obstacle
+from ..engine.propagation import Uncertainty
+from ..engine.sensors import RangeBearingSensor
+
+Loc = tuple[str | int, ...]
+
+
+@contextmanager
+def located(*prefix: str | int) -> Iterator[None]:
+    """Prefix the ``loc`` of engine errors raised inside with the request path."""
+    try:
+        yield
+    except InvalidInputError as exc:
+        # The engine's loc names its own argument; the wire path already names it.
+        raise InvalidInputError(exc.message, prefix) from None
+
+
+def matrix(rows: list[list[float]], shape: tuple[int, int], loc: Loc) -> np.ndarray:
+    """A list of rows as an array of ``shape``; ragged or wrong-size input is refused."""
+    if len(rows) != shape[0] or any(len(r) != shape[1] for r in rows):
+        got = f"{len(rows)} rows of lengths {sorted({len(r) for r in rows})}"
+        raise InvalidInputError(f"must have shape {shape}, got {got}", loc)
+    return np.array(rows, dtype=float).reshape(shape)
+
+
+def covariance(rows: list[list[float]] | None, size: int, loc: Loc) -> np.ndarray:
+    if rows is None:
+        return np.zeros((size, size))
+    with located(*loc):
+        return as_covariance(matrix(rows, (size, size), loc), size, str(loc[-1]))
+
+
+def shape_of(spec: wire.Circle | wire.Rectangle | wire.Polygon, loc: Loc) -> shapes.Shape:
+    with located(*loc):
+        if isinstance(spec, wire.Circle):
+            return shapes.Circle(spec.radius)
+        if isinstance(spec, wire.Rectangle):
+            return shapes.rectangle(spec.length, spec.width, spec.yaw)
+        body = shapes.Polygon(np.asarray(spec.vertices, dtype=float))
+        return shapes.Polygon(body.vertices @ shapes.rotation(spec.yaw).T)
+
+
+def motion_model(
+    spec: wire.Motion, uncertain_means: dict[str, float], loc: Loc
+) -> motion.MotionModel:
+    """The motion model, with nominal parameters from ``motion.parameters`` overridden by
+    the means of parameters declared uncertain."""
+    cls = motion.MOTION_MODELS[spec.model]
+    if spec.model == "linear":
+        if spec.A is None or spec.B is None:
+            missing = "A" if spec.A is None else "B"
+            raise InvalidInputError(
+                "the linear model needs A (n x n) and B (n x m)", (*loc, missing)
+            )
+        n = len(spec.A)
+        a = matrix(spec.A, (n, n), (*loc, "A"))
+        b = matrix(spec.B, (n, len(spec.B[0]) if spec.B else 0), (*loc, "B"))
+        with located(*loc):
+            return motion.LinearModel(dt=spec.dt, a=a, b=b)
+    for name in ("A", "B"):
+        if getattr(spec, name) is not None:
+            raise InvalidInputError(f"{name} is only for the linear model", (*loc, name))
+    for name in spec.parameters:
+        if name not in cls.parameter_names:
+            raise InvalidInputError(
+                f"model {spec.model!r} has no parameter {name!r} "
+                f"(it has {list(cls.parameter_names) or 'none'})",
+                (*loc, "parameters", name),
+            )
+    nominal = {**spec.parameters, **uncertain_means}
+    if cls is motion.Bicycle and "wheelbase" not in nominal:
+        raise InvalidInputError(
+            "the bicycle model needs a wheelbase (m): set motion.parameters.wheelbase "
+            "or declare it uncertain in robot.parameters",
+            (*loc, "parameters"),
+        )
+    with located(*loc, "parameters"):
+        return cls(dt=spec.dt, **nominal)
+
+
+def robot_of(spec: wire.Robot, loc: Loc = ("body", "robot")) -> risk.Robot:
+    params = spec.parameters
+    uncertain_means: dict[str, float] = {}
+    if params is not None:
+        ploc = (*loc, "parameters")
+        names = motion.MOTION_MODELS[spec.motion.model].parameter_names
+        for k, name in enumerate(params.names):
+            if name not in names:
+                raise InvalidInputError(
+                    f"model {spec.motion.model!r} has no parameter {name!r} "
+                    f"(it has {list(names) or 'none'})",
+                    (*ploc, "names", k),
+                )
+        if len(set(params.names)) != len(params.names):
+            raise InvalidInputError("parameter names must be distinct", (*ploc, "names"))
+        if len(params.mean) != len(params.names):
+            raise InvalidInputError(
+                f"must have length {len(params.names)} (one per name)", (*ploc, "mean")
+            )
+        uncertain_means = dict(zip(params.names, params.mean, strict=True))
+    model = motion_model(spec.motion, uncertain_means, (*loc, "motion"))
+    n, m = model.n_state, model.n_control
+    if len(spec.belief.mean) != n:
+        raise InvalidInputError(
+            f"must have length {n} for model {model.name!r} (state {list(model.state_names)}),"
+            f" got {len(spec.belief.mean)}",
+            (*loc, "belief", "mean"),
+        )
+    mean0 = np.asarray(spec.belief.mean, dtype=float)
+    cov0 = covariance(spec.belief.cov, n, (*loc, "belief", "cov"))
+    process_noise = covariance(spec.process_noise, n, (*loc, "process_noise"))
+    control_noise = covariance(spec.control_noise, m, (*loc, "control_noise"))
+    theta_mean = model.nominal_parameters
+    theta_cov = np.zeros((theta_mean.size, theta_mean.size))
+    if params is not None:
+        cov = covariance(params.cov, len(params.names), (*loc, "parameters", "cov"))
+        idx = [model.parameter_names.index(name) for name in params.names]
+        theta_cov[np.ix_(idx, idx)] = cov
+    uncertainty = Uncertainty(mean0, cov0, process_noise, control_noise, theta_mean, theta_cov)
+    return risk.Robot(model, uncertainty, shape_of(spec.shape, (*loc, "shape")))
+
+
+def controls_of(rows: list[list[float]], model: motion.MotionModel) -> np.ndarray:
+    loc: Loc = ("body", "controls")
+    if not rows:
+        return np.zeros((0, model.n_control))
+    return matrix(rows, (len(rows), model.n_control), loc)
+
+
+def obstacles_of(specs: list[wire.Obstacle]) -> list[Obstacle]:
+    out = []
+    for k, spec in enumerate(specs):
+        loc: Loc = ("body", "obstacles", k)
+        out.append(
+            Obstacle(
+                spec.id,
+                shape_of(spec.shape, (*loc, "shape")),
+                np.asarray(spec.mean, dtype=float),
+                covariance(spec.cov, 2, (*loc, "cov")),
+            )
+        )
+    _distinct_ids([o.id for o in out], "obstacles")
+    return out
+
+
+def grids_of(specs: list[wire.Grid]) -> list[risk.Grid]:
+    out = []
+    for k, spec in enumerate(specs):
+        loc: Loc = ("body", "grids", k)
+        if (spec.probabilities is None) == (spec.occupancy is None):
+            raise InvalidInputError(
+                "give exactly one of probabilities (0..1) or occupancy (ROS int8 0..100, -1)",
+                loc,
+            )
+        field = "probabilities" if spec.probabilities is not None else "occupancy"
+        data = spec.probabilities if spec.probabilities is not None else spec.occupancy
+        assert data is not None
+        if len(data) != spec.width * spec.height:
+            raise InvalidInputError(
+                f"must have width * height = {spec.width * spec.height} entries, got {len(data)}",
+                (*loc, field),
+            )
+        with located(*loc, field):
+            probabilities = (
+                np.asarray(data, dtype=float)
+                if spec.probabilities is not None
+                else grid_mod.probabilities_from_ros(np.asarray(data), spec.unknown_probability)
+            )
+            g = grid_mod.OccupancyGrid(
+                np.asarray(spec.origin, dtype=float),
+                spec.resolution,
+                spec.width,
+                spec.height,
+                probabilities,
+            )
+        out.append(risk.Grid(spec.id, g))
+    _distinct_ids([g.id for g in out], "grids")
+    return out
+
+
+def sensors_of(specs: list[wire.Sensor]) -> list[risk.Sensor]:
+    out = []
+    for k, spec in enumerate(specs):
+        loc: Loc = ("body", "sensors", k)
+        noise = covariance(spec.noise, 2, (*loc, "noise"))
+        out.append(
+            risk.Sensor(spec.id, RangeBearingSensor(np.asarray(spec.landmarks, float), noise))
+        )
+    _distinct_ids([s.id for s in out], "sensors")
+    return out
+
+
+def _distinct_ids(ids: list[str], field: str) -> None:
+    seen: set[str] = set()
+    for k, i in enumerate(ids):
+        if i in seen:
+            raise InvalidInputError(f"id {i!r} is used twice", ("body", field, k, "id"))
+        seen.add(i)

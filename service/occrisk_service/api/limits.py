@@ -1,0 +1,39 @@
+"""Work limits, checked on the parsed request before any heavy computation."""
+
+from __future__ import annotations
+
+from occrisk import wire
+
+from ..engine.errors import LimitExceededError
+from .settings import Settings
+
+
+def check_limits(request: wire.PropagateRequest, settings: Settings) -> None:
+    """Raise LimitExceededError (413) naming the first limit the request exceeds."""
+    steps = len(request.controls)
+    _check("max_steps", steps, settings.max_steps)
+    _check(
+        "max_landmarks",
+        sum(len(s.landmarks) for s in request.sensors),
+        settings.max_landmarks,
+    )
+    if not isinstance(request, wire.RiskRequest):
+        return
+    objects = len(request.obstacles) + len(request.grids)
+    _check("max_objects", objects, settings.max_objects)
+    for g in request.grids:
+        _check("max_grid_cells", g.width * g.height, settings.max_grid_cells)
+    if request.monte_carlo is not None:
+        samples = request.monte_carlo.samples
+        _check("max_samples", samples, settings.max_samples)
+        _check("max_sample_states", samples * (steps + 1), settings.max_sample_states)
+        _check(
+            "max_collision_checks",
+            samples * (steps + 1) * objects,
+            settings.max_collision_checks,
+        )
+
+
+def _check(limit: str, value: int, maximum: int) -> None:
+    if value > maximum:
+        raise LimitExceededError(limit, value, maximum)

@@ -1,0 +1,60 @@
+"""POST /v1/risk and POST /v1/propagate."""
+
+from __future__ import annotations
+
+import secrets
+from typing import Annotated
+
+from fastapi import APIRouter, Depends
+
+from occrisk import wire
+
+from ...engine import risk
+from .. import convert
+from ..limits import check_limits
+from ..responses import propagate_response, risk_response
+from ..settings import Settings
+from .deps import get_settings
+
+router = APIRouter(prefix="/v1", tags=["risk"])
+ERRORS: dict[int | str, dict] = {
+    413: {"model": wire.ErrorResponse, "description": "over a configured limit"},
+    422: {"model": wire.ErrorResponse, "description": "invalid request; loc names the field"},
+}
+
+
+# Plain `def`: the numerics are CPU-bound and run in the thread pool.
+@router.post("/risk", response_model=wire.RiskResponse, responses=ERRORS)
+def post_risk(
+    request: wire.RiskRequest, settings: Annotated[Settings, Depends(get_settings)]
+) -> wire.RiskResponse:
+    """Per-step and whole-trajectory collision probabilities, analytic and Monte Carlo."""
+    check_limits(request, settings)
+    robot = convert.robot_of(request.robot)
+    controls = convert.controls_of(request.controls, robot.model)
+    monte_carlo = None
+    if request.monte_carlo is not None:
+        seed = request.monte_carlo.seed
+        monte_carlo = risk.MonteCarloOptions(
+            request.monte_carlo.samples, secrets.randbits(63) if seed is None else seed
+        )
+    report = risk.assess(
+        robot,
+        controls,
+        obstacles=convert.obstacles_of(request.obstacles),
+        grids=convert.grids_of(request.grids),
+        sensors=convert.sensors_of(request.sensors),
+        monte_carlo=monte_carlo,
+    )
+    return risk_response(report)
+
+
+@router.post("/propagate", response_model=wire.PropagateResponse, responses=ERRORS)
+def post_propagate(
+    request: wire.PropagateRequest, settings: Annotated[Settings, Depends(get_settings)]
+) -> wire.PropagateResponse:
+    """Analytic belief at every state and predicted measurements (no collision checks)."""
+    check_limits(request, settings)
+    robot = convert.robot_of(request.robot)
+    controls = convert.controls_of(request.controls, robot.model)
+    return propagate_response(risk.predict(robot, controls, convert.sensors_of(request.sensors)))

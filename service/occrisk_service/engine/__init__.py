@@ -1,0 +1,1 @@
+"""Pure numerics of occrisk: numpy, scipy and (in ``fcl_adapter`` only) python-fcl."""

@@ -1,0 +1,139 @@
+"""Gaussian obstacles: relative-position distributions and collision probabilities.
+
+An obstacle has a body-frame shape and an uncertain centre c ~ N(c_hat, Sigma_c),
+drawn once per trajectory (a static obstacle does not re-roll between steps).
+With the robot position p ~ N(mu_p, Sigma_p) independent of c (lesson, problem 5),
+
+    r = p - c ~ N(mu_p - c_hat, Sigma_p + Sigma_c).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import fcl_adapter
+from .disc import p_disc
+from .shapes import Circle, Shape, bounding_radius, inscribed_radius
+
+FloatArray = NDArray[np.float64]
+
+EXACT_DISC_METHOD = (
+    "gaussian_disc_integral: exact integral of the Gaussian relative-position density "
+    "over the disc of summed radii"
+)
+BOUNDING_DISC_METHOD = (
+    "bounding_circles: exact Gaussian integral over the disc of summed bounding radii "
+    "(robot about its pose origin, obstacle about its centre), which contains every "
+    "colliding relative position, hence an upper bound; analytic_lower_bound uses the "
+    "inscribed radii"
+)
+
+
+@dataclass(frozen=True, eq=False)
+class Obstacle:
+    """A static obstacle: ``shape`` in its body frame (fixed yaw applied), centre
+    ``mean`` (2,) and covariance ``cov`` (2, 2), in m and m^2."""
+
+    id: str
+    shape: Shape
+    mean: FloatArray
+    cov: FloatArray
+
+
+@dataclass(frozen=True)
+class AnalyticCollision:
+    """Per-step analytic collision probability with its provenance.
+
+    ``value`` (T+1,); ``kind`` is ``"exact"`` or ``"upper_bound"`` (for the Gaussian
+    belief); ``lower_bound`` (T+1,) or None.
+    """
+
+    value: FloatArray
+    kind: str
+    method: str
+    lower_bound: FloatArray | None
+
+
+def _sure_hit_distance(robot_shape: Shape, obstacle_shape: Shape) -> float:
+    """Centre distance below which the shapes surely overlap: their inscribed discs do.
+    0 when either shape does not contain its own origin (no such disc)."""
+    a, b = inscribed_radius(robot_shape), inscribed_radius(obstacle_shape)
+    return a + b if a > 0 and b > 0 else 0.0
+
+
+def relative_position(
+    position_mean: FloatArray, position_cov: FloatArray, obstacle: Obstacle
+) -> tuple[FloatArray, FloatArray]:
+    """Mean (T+1, 2) and covariance (T+1, 2, 2) of r = p - c at each state."""
+    return position_mean - obstacle.mean, position_cov + obstacle.cov
+
+
+def analytic_collision(
+    robot_shape: Shape, relative_mean: FloatArray, relative_cov: FloatArray, obstacle: Obstacle
+) -> AnalyticCollision:
+    """Analytic collision probability at each state from the relative-position Gaussian.
+
+    Circle vs circle: P(|r| <= r_robot + r_obstacle), exact. Other shapes: the same
+    integral with bounding radii (an upper bound) and with inscribed radii (a lower
+    bound, 0 where either shape does not contain its own origin).
+    """
+    if isinstance(robot_shape, Circle) and isinstance(obstacle.shape, Circle):
+        radius = robot_shape.radius + obstacle.shape.radius
+        return AnalyticCollision(
+            p_disc(relative_mean, relative_cov, radius), "exact", EXACT_DISC_METHOD, None
+        )
+    outer = bounding_radius(robot_shape) + bounding_radius(obstacle.shape)
+    inner = _sure_hit_distance(robot_shape, obstacle.shape)
+    upper = p_disc(relative_mean, relative_cov, outer)
+    lower = p_disc(relative_mean, relative_cov, inner) if inner > 0 else np.zeros_like(upper)
+    return AnalyticCollision(upper, "upper_bound", BOUNDING_DISC_METHOD, lower)
+
+
+def sampled_collisions(
+    robot_shape: Shape,
+    robot_poses: FloatArray,
+    obstacle: Obstacle,
+    centres: FloatArray,
+    *,
+    pretest: bool = True,
+) -> tuple[NDArray[np.bool_], int]:
+    """Collision indicators of sampled trajectories with one sampled obstacle each.
+
+    Parameters
+    ----------
+    robot_shape : Shape
+    robot_poses : array (N, T+1, 3)
+        Sampled poses (x, y, heading).
+    obstacle : Obstacle
+    centres : array (N, 2)
+        The obstacle centre of each sampled trajectory (drawn once per trajectory).
+    pretest : bool
+        Settle clear-cut samples with bounding/inscribed circles (vectorized) and send
+        only the ambiguous ones to FCL. ``False`` sends every sample to FCL.
+
+    Returns
+    -------
+    hits : array (N, T+1) of bool
+    fcl_queries : int
+        How many (sample, step) pairs FCL decided.
+    """
+    n, steps = robot_poses.shape[:2]
+    distance = np.linalg.norm(robot_poses[..., :2] - centres[:, None, :], axis=-1)
+    outer = bounding_radius(robot_shape) + bounding_radius(obstacle.shape)
+    inner = _sure_hit_distance(robot_shape, obstacle.shape)
+    if pretest:
+        hits = distance < inner
+        ambiguous = ~hits & (distance <= outer)
+    else:
+        hits = np.zeros((n, steps), dtype=bool)
+        ambiguous = np.ones((n, steps), dtype=bool)
+    sample_idx, step_idx = np.nonzero(ambiguous)
+    if sample_idx.size:
+        obstacle_poses = np.column_stack([centres[sample_idx], np.zeros(sample_idx.size)])
+        hits[sample_idx, step_idx] = fcl_adapter.collide_posed(
+            robot_shape, robot_poses[sample_idx, step_idx], obstacle.shape, obstacle_poses
+        )
+    return hits, int(sample_idx.size)

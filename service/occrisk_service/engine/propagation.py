@@ -1,0 +1,113 @@
+"""Analytic (first-order) propagation of a Gaussian belief through a motion model.
+
+With the state augmented by the uncertain parameters, z = (x, theta), one step is
+
+    mu_{t+1}    = f(mu_t, u_t, theta_bar)
+    Sigma_{t+1} = F Sigma_t F^T + diag(V M V^T + Q, 0),   F = [[A, P], [0, I]],
+
+where A = df/dx, V = df/du (control noise M enters through the control Jacobian),
+P = df/dtheta, and Q is the process noise. The parameter block stays constant
+(theta is epistemic: drawn once, not re-rolled per step), and the cross-covariance
+between state and parameters is carried along. For linear models this is exact
+(lesson, problem 1); otherwise it is the delta method (EKF prediction).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .motion import MotionModel
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """All sources of uncertainty of a robot, already validated.
+
+    Attributes
+    ----------
+    mean0 : array (n,)
+        Initial state mean.
+    cov0 : array (n, n)
+        Initial state covariance (PSD, may be singular).
+    process_noise : array (n, n)
+        Q, added every step (aleatoric).
+    control_noise : array (m, m)
+        M, added to the commanded control every step (aleatoric).
+    parameter_mean : array (p,)
+        theta_bar, all of the model's parameters (nominal where not uncertain).
+    parameter_cov : array (p, p)
+        Sigma_theta (epistemic; zero rows for parameters known exactly).
+    """
+
+    mean0: FloatArray
+    cov0: FloatArray
+    process_noise: FloatArray
+    control_noise: FloatArray
+    parameter_mean: FloatArray
+    parameter_cov: FloatArray
+
+
+@dataclass(frozen=True)
+class Belief:
+    """Gaussian belief at states t = 0..T.
+
+    Attributes
+    ----------
+    mean : array (T+1, n)
+    cov : array (T+1, n, n)
+    parameter_cross_cov : array (T+1, n, p)
+        Cov(x_t, theta).
+    exact : bool
+        True when the propagation is exact (linear model).
+    """
+
+    mean: FloatArray
+    cov: FloatArray
+    parameter_cross_cov: FloatArray
+    exact: bool
+
+    @property
+    def position_mean(self) -> FloatArray:
+        """Planar position mean (T+1, 2)."""
+        return self.mean[:, :2]
+
+    @property
+    def position_cov(self) -> FloatArray:
+        """Planar position covariance (T+1, 2, 2)."""
+        return self.cov[:, :2, :2]
+
+
+def propagate(model: MotionModel, uncertainty: Uncertainty, controls: FloatArray) -> Belief:
+    """Propagate the belief through ``controls`` (T, m); returns T+1 states.
+
+    See the module docstring for the recursion.
+    """
+    u_all = np.asarray(controls, dtype=float)
+    if u_all.ndim != 2 or u_all.shape[1] != model.n_control:
+        raise ValueError(f"controls must have shape (T, {model.n_control}), got {u_all.shape}")
+    n, p = model.n_state, uncertainty.parameter_mean.shape[0]
+    steps = u_all.shape[0]
+    means = np.empty((steps + 1, n))
+    covs = np.empty((steps + 1, n + p, n + p))
+    means[0] = uncertainty.mean0
+    covs[0] = 0.0
+    covs[0, :n, :n] = uncertainty.cov0
+    covs[0, n:, n:] = uncertainty.parameter_cov
+    theta = uncertainty.parameter_mean[None, :]
+    f = np.eye(n + p)
+    for t in range(steps):
+        x, u = means[t][None, :], u_all[t][None, :]
+        jac = model.jacobians(x, u, theta)
+        f[:n, :n] = jac.state[0]
+        f[:n, n:] = jac.parameters[0]
+        v = jac.control[0]
+        cov = f @ covs[t] @ f.T
+        cov[:n, :n] += v @ uncertainty.control_noise @ v.T + uncertainty.process_noise
+        covs[t + 1] = 0.5 * (cov + cov.T)
+        means[t + 1] = model.step(x, u, theta)[0]
+    return Belief(means, covs[:, :n, :n].copy(), covs[:, :n, n:].copy(), exact=model.linear)

@@ -1,0 +1,324 @@
+"""Collision risk of one candidate trajectory: analytic and Monte Carlo, end to end.
+
+This module wires the pieces together; the mathematics lives in ``propagation``,
+``sampling``, ``obstacles``, ``grid`` and ``sensors``.
+
+Trajectory level. Let A_{t,k} be "collision at state t with object k". Then
+
+    max_{t,k} P(A_{t,k})  <=  P(any collision)  <=  min(1, sum_{t,k} P(A_{t,k})).
+
+The right-hand side (union bound) is reported as ``upper_bound``; the left-hand
+side, from exact per-step terms or per-step lower bounds only, as ``lower_bound``.
+Both are bounds on the Gaussian belief's probability; grid terms are estimates,
+so a bound involving grids inherits their (small, stated) estimation error. The
+Monte Carlo estimate over whole sampled trajectories, with every static quantity
+drawn once per trajectory, is the estimate of record.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import grid as grid_mod
+from .gaussian import sample_normal
+from .intervals import wilson_interval
+from .motion import MotionModel
+from .obstacles import Obstacle, analytic_collision, relative_position, sampled_collisions
+from .propagation import Belief, Uncertainty, propagate
+from .sampling import sample_moments, sample_trajectories
+from .sensors import RangeBearingSensor, range_bearing
+from .shapes import Circle, Shape
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+UNION_BOUND_METHOD = (
+    "union bound: min(1, sum over states and objects of the per-step analytic "
+    "probabilities or upper bounds)"
+)
+GRID_METHOD = (
+    f"{grid_mod.GAUSSIAN_METHOD}: expectation over the Gaussian pose belief of "
+    "P(collision | pose) = 1 - prod over cells under the footprint of (1 - p_i), by a fixed "
+    f"{grid_mod.GAUSSIAN_DEFAULT_POINTS}-point scrambled Sobol rule (deterministic; "
+    f"validated absolute error below {grid_mod.GAUSSIAN_ABS_ERROR_ALLOWANCE:g})"
+)
+MAX_LOWER_BOUND_METHOD = (
+    "largest single exact per-step probability or per-step lower bound over states and objects"
+)
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """Motion model, uncertainty and body-frame footprint of the robot."""
+
+    model: MotionModel
+    uncertainty: Uncertainty
+    shape: Shape
+
+
+@dataclass(frozen=True, eq=False)
+class Grid:
+    """An occupancy grid with the id the caller gave it."""
+
+    id: str
+    grid: grid_mod.OccupancyGrid
+
+
+@dataclass(frozen=True, eq=False)
+class Sensor:
+    """A sensor with the id the caller gave it."""
+
+    id: str
+    sensor: RangeBearingSensor
+
+
+@dataclass(frozen=True)
+class MonteCarloOptions:
+    """``samples`` trajectories drawn from ``numpy.random.default_rng(seed)``."""
+
+    samples: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class CollisionSeries:
+    """Per-step collision probabilities of one object, states t = 0..T.
+
+    Attributes
+    ----------
+    analytic : array (T+1,)
+    analytic_kind : str
+        ``"exact"``, ``"upper_bound"`` or ``"estimate"``.
+    analytic_method : str
+    analytic_lower_bound : array (T+1,) or None
+    monte_carlo : array (T+1,) or None
+        Fraction of sampled trajectories in collision at state t.
+    monte_carlo_ci95 : array (T+1, 2) or None
+        Wilson 95% interval of each.
+    """
+
+    analytic: FloatArray
+    analytic_kind: str
+    analytic_method: str
+    analytic_lower_bound: FloatArray | None = None
+    monte_carlo: FloatArray | None = None
+    monte_carlo_ci95: FloatArray | None = None
+
+
+@dataclass(frozen=True)
+class ObstacleRisk:
+    id: str
+    relative_mean: FloatArray
+    relative_cov: FloatArray
+    p_collision: CollisionSeries
+
+
+@dataclass(frozen=True)
+class GridRisk:
+    id: str
+    p_collision: CollisionSeries
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """Predicted measurement of ``landmark`` by ``sensor``: mean (T+1, 2), cov (T+1, 2, 2)."""
+
+    sensor: str
+    landmark: int
+    mean: FloatArray
+    cov: FloatArray
+
+
+@dataclass(frozen=True)
+class TrajectoryRisk:
+    """Probability that the trajectory collides at any state with anything."""
+
+    upper_bound: float
+    upper_bound_method: str
+    lower_bound: float | None
+    lower_bound_method: str
+    monte_carlo: float | None = None
+    monte_carlo_ci95: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
+class MonteCarloSummary:
+    samples: int
+    seed: int
+    mean: FloatArray
+    cov: FloatArray
+    fcl_queries: int
+
+
+@dataclass(frozen=True)
+class PropagationReport:
+    times: FloatArray
+    belief: Belief
+    measurements: list[Measurement]
+
+
+@dataclass(frozen=True)
+class RiskReport:
+    times: FloatArray
+    belief: Belief
+    obstacles: list[ObstacleRisk]
+    grids: list[GridRisk]
+    measurements: list[Measurement]
+    trajectory: TrajectoryRisk
+    monte_carlo: MonteCarloSummary | None
+
+
+def predict(robot: Robot, controls: FloatArray, sensors: Sequence[Sensor]) -> PropagationReport:
+    """Analytic belief at every state and the predicted measurements of every sensor."""
+    belief = propagate(robot.model, robot.uncertainty, controls)
+    times = robot.model.dt * np.arange(belief.mean.shape[0])
+    measurements = []
+    for s in sensors:
+        mean, cov = range_bearing(s.sensor, belief.mean, belief.cov, robot.model.heading_index)
+        measurements += [Measurement(s.id, k, mean[:, k], cov[:, k]) for k in range(mean.shape[1])]
+    return PropagationReport(times, belief, measurements)
+
+
+def pose_moments(robot: Robot, belief: Belief) -> tuple[FloatArray, FloatArray]:
+    """Belief over the pose the footprint depends on: (T+1, 2) for a circle (heading
+    is irrelevant) or a model without heading, else (T+1, 3) with the heading."""
+    h = robot.model.heading_index
+    if isinstance(robot.shape, Circle) or h is None:
+        return belief.position_mean, belief.position_cov
+    idx = [0, 1, h]
+    return belief.mean[:, idx], belief.cov[:, idx][:, :, idx]
+
+
+def poses_of(robot: Robot, states: FloatArray) -> FloatArray:
+    """(x, y, heading) of sampled states (N, T+1, n); heading 0 for models without one."""
+    h = robot.model.heading_index
+    heading = states[..., h] if h is not None else np.zeros(states.shape[:-1])
+    return np.concatenate([states[..., :2], heading[..., None]], axis=-1)
+
+
+def _monte_carlo_series(hits: BoolArray) -> tuple[FloatArray, FloatArray]:
+    counts = hits.sum(axis=0)
+    return counts / hits.shape[0], wilson_interval(counts, hits.shape[0])
+
+
+def assess(
+    robot: Robot,
+    controls: FloatArray,
+    *,
+    obstacles: Sequence[Obstacle] = (),
+    grids: Sequence[Grid] = (),
+    sensors: Sequence[Sensor] = (),
+    monte_carlo: MonteCarloOptions | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> RiskReport:
+    """Per-step and whole-trajectory collision risk of one candidate trajectory.
+
+    Parameters
+    ----------
+    robot : Robot
+    controls : array (T, m)
+    obstacles, grids, sensors : sequences
+    monte_carlo : MonteCarloOptions or None
+        None computes the analytic answers only.
+    progress : callable, optional
+        Called with the completed fraction in [0, 1] during Monte Carlo.
+    """
+    prediction = predict(robot, controls, sensors)
+    belief = prediction.belief
+    obstacle_analytic = []
+    for obstacle in obstacles:
+        rel_mean, rel_cov = relative_position(belief.position_mean, belief.position_cov, obstacle)
+        obstacle_analytic.append(
+            (rel_mean, rel_cov, analytic_collision(robot.shape, rel_mean, rel_cov, obstacle))
+        )
+    pose_mean, pose_cov = pose_moments(robot, belief)
+    grid_analytic = [
+        grid_mod.p_collision_gaussian(g.grid, robot.shape, pose_mean, pose_cov) for g in grids
+    ]
+
+    terms = [a.value for _, _, a in obstacle_analytic] + grid_analytic
+    upper = float(min(1.0, sum(float(np.sum(t)) for t in terms))) if terms else 0.0
+    lower_terms = [a.value for _, _, a in obstacle_analytic if a.kind == "exact"]
+    lower_terms += [a.lower_bound for _, _, a in obstacle_analytic if a.lower_bound is not None]
+    lower = max((float(np.max(t)) for t in lower_terms), default=0.0) if terms else 0.0
+
+    obstacle_mc: list[tuple[FloatArray, FloatArray] | None] = [None] * len(obstacles)
+    grid_mc: list[tuple[FloatArray, FloatArray] | None] = [None] * len(grids)
+    summary = None
+    trajectory_mc: tuple[float, tuple[float, float]] | None = None
+    if monte_carlo is not None:
+        rng = np.random.default_rng(monte_carlo.seed)
+        n = monte_carlo.samples
+        states, _ = sample_trajectories(robot.model, robot.uncertainty, controls, n, rng)
+        poses = poses_of(robot, states)
+        any_hit = np.zeros(n, dtype=bool)
+        fcl_queries = 0
+        done, total = 0, max(len(obstacles) + len(grids), 1)
+        for i, obstacle in enumerate(obstacles):
+            centres = sample_normal(obstacle.mean, obstacle.cov, n, rng)
+            hits, queries = sampled_collisions(robot.shape, poses, obstacle, centres)
+            fcl_queries += queries
+            any_hit |= hits.any(axis=1)
+            obstacle_mc[i] = _monte_carlo_series(hits)
+            done += 1
+            if progress:
+                progress(done / total)
+        for i, g in enumerate(grids):
+            seed = int(rng.integers(0, 2**63 - 1))
+            hits = grid_mod.sample_grid_collisions(g.grid, robot.shape, poses, seed)
+            any_hit |= hits.any(axis=1)
+            grid_mc[i] = _monte_carlo_series(hits)
+            done += 1
+            if progress:
+                progress(done / total)
+        mean, cov = sample_moments(states)
+        summary = MonteCarloSummary(n, monte_carlo.seed, mean, cov, fcl_queries)
+        k = int(any_hit.sum())
+        lo, hi = wilson_interval(k, n)
+        trajectory_mc = (k / n, (float(lo), float(hi)))
+
+    obstacle_risks = []
+    for obstacle, (rel_mean, rel_cov, a), mc in zip(
+        obstacles, obstacle_analytic, obstacle_mc, strict=True
+    ):
+        series = CollisionSeries(
+            a.value,
+            a.kind,
+            a.method,
+            a.lower_bound,
+            *(mc if mc is not None else (None, None)),
+        )
+        obstacle_risks.append(ObstacleRisk(obstacle.id, rel_mean, rel_cov, series))
+    grid_risks = [
+        GridRisk(
+            g.id,
+            CollisionSeries(
+                value,
+                grid_mod.GAUSSIAN_KIND,
+                GRID_METHOD,
+                None,
+                *(mc if mc is not None else (None, None)),
+            ),
+        )
+        for g, value, mc in zip(grids, grid_analytic, grid_mc, strict=True)
+    ]
+    trajectory = TrajectoryRisk(
+        upper,
+        UNION_BOUND_METHOD,
+        lower if lower_terms else None,
+        MAX_LOWER_BOUND_METHOD,
+        *(trajectory_mc if trajectory_mc is not None else (None, None)),
+    )
+    return RiskReport(
+        prediction.times,
+        belief,
+        obstacle_risks,
+        grid_risks,
+        prediction.measurements,
+        trajectory,
+        summary,
+    )

@@ -1,0 +1,127 @@
+"""Planar shapes of robots and obstacles.
+
+A shape lives in its own body frame: the robot's frame is posed by its state
+(x, y, heading), an obstacle's by its centre and fixed yaw. Shapes are circles or
+convex polygons; a rectangle is a polygon.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InvalidInputError
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Circle:
+    """A disc of ``radius`` (m) centred on the body origin."""
+
+    radius: float
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.radius) and self.radius > 0):
+            raise InvalidInputError("radius must be a finite number > 0", ("radius",))
+
+
+@dataclass(frozen=True, eq=False)
+class Polygon:
+    """A convex polygon with ``vertices`` (K, 2) in the body frame, counter-clockwise."""
+
+    vertices: FloatArray
+
+    def __post_init__(self) -> None:
+        v = np.asarray(self.vertices, dtype=float)
+        if v.ndim != 2 or v.shape[1] != 2 or v.shape[0] < 3:
+            raise InvalidInputError("vertices must have shape (K, 2) with K >= 3", ("vertices",))
+        if not np.all(np.isfinite(v)):
+            raise InvalidInputError("vertices must be finite", ("vertices",))
+        edges = np.roll(v, -1, axis=0) - v
+        cross = (
+            edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1]
+            - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
+        )
+        scale = float(np.max(np.abs(v))) ** 2
+        if np.all(cross <= 1e-12 * scale):
+            v = v[::-1]
+            cross = -cross[::-1]
+        if not np.all(cross > 1e-12 * scale):
+            raise InvalidInputError(
+                "vertices must form a convex polygon with non-zero area, "
+                "listed in order (clockwise or counter-clockwise)",
+                ("vertices",),
+            )
+        v.setflags(write=False)
+        object.__setattr__(self, "vertices", v)
+
+    @property
+    def edge_normals(self) -> FloatArray:
+        """Outward unit normals (K, 2) of the edges ``v[k] -> v[k+1]``."""
+        e = np.roll(self.vertices, -1, axis=0) - self.vertices
+        n = np.column_stack([e[:, 1], -e[:, 0]])
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+Shape = Circle | Polygon
+
+
+def rectangle(length: float, width: float, yaw: float = 0.0) -> Polygon:
+    """Rectangle of ``length`` along the body x axis and ``width`` along y, centred.
+
+    ``yaw`` (rad) rotates it within its body frame (used for obstacles with fixed yaw).
+    """
+    if not (np.isfinite(length) and length > 0 and np.isfinite(width) and width > 0):
+        raise InvalidInputError("length and width must be finite numbers > 0", ("size",))
+    hx, hy = 0.5 * length, 0.5 * width
+    corners = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
+    return Polygon(corners @ rotation(yaw).T)
+
+
+def rotation(angle: float) -> FloatArray:
+    """2 x 2 rotation matrix of ``angle`` (rad)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s], [s, c]])
+
+
+def bounding_radius(shape: Shape) -> float:
+    """Radius of the smallest origin-centred disc containing ``shape`` (m)."""
+    if isinstance(shape, Circle):
+        return shape.radius
+    return float(np.max(np.linalg.norm(shape.vertices, axis=1)))
+
+
+def inscribed_radius(shape: Shape) -> float:
+    """Radius of the largest origin-centred disc inside ``shape`` (0 if origin outside)."""
+    if isinstance(shape, Circle):
+        return shape.radius
+    # Distance from the origin to each edge line, signed positive inside.
+    d = -np.einsum("kj,kj->k", shape.edge_normals, shape.vertices)
+    return float(max(0.0, d.min()))
+
+
+def posed_vertices(polygon: Polygon, position: FloatArray, heading: FloatArray) -> FloatArray:
+    """World-frame vertices of ``polygon`` at many poses.
+
+    Parameters
+    ----------
+    polygon : Polygon
+        Body-frame polygon with K vertices.
+    position : array (N, 2)
+        Body origins in the world frame (m).
+    heading : array (N,)
+        Body headings (rad).
+
+    Returns
+    -------
+    array (N, K, 2)
+        ``position + R(heading) @ v`` for each vertex ``v``.
+    """
+    c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
+    vx, vy = polygon.vertices[:, 0], polygon.vertices[:, 1]
+    x = position[:, None, 0] + c * vx - s * vy
+    y = position[:, None, 1] + s * vx + c * vy
+    return np.stack([x, y], axis=-1)

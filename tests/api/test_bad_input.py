@@ -1,0 +1,220 @@
+"""Every class of bad input gets a 4xx naming the field, never a 500."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from occrisk_service.api import convert
+from occrisk_service.engine import risk
+
+from .conftest import small_limits_client
+
+
+def set_path(body: dict, path: tuple, value) -> None:
+    target = body
+    for key in path[:-1]:
+        target = target[key]
+    if isinstance(target, list) and path[-1] == len(target):
+        target.append(value)
+    else:
+        target[path[-1]] = value
+
+
+def delete_path(body: dict, path: tuple) -> None:
+    target = body
+    for key in path[:-1]:
+        target = target[key]
+    del target[path[-1]]
+
+
+NAN = float("nan")
+CASES: list[tuple[str, tuple, object, tuple]] = [
+    # (case id, path to change, new value, expected loc)
+    (
+        "asymmetric cov",
+        ("robot", "belief", "cov"),
+        [[1, 0.5, 0], [0, 1, 0], [0, 0, 1]],
+        ("body", "robot", "belief", "cov"),
+    ),
+    (
+        "non-PSD cov",
+        ("robot", "process_noise"),
+        [[1, 0, 0], [0, -1, 0], [0, 0, 1]],
+        ("body", "robot", "process_noise"),
+    ),
+    (
+        "non-PSD big scale",
+        ("obstacles", 0, "cov"),
+        [[1e8, 2e8], [2e8, 1e8]],
+        ("body", "obstacles", 0, "cov"),
+    ),
+    (
+        "cov wrong size",
+        ("robot", "belief", "cov"),
+        [[1, 0], [0, 1]],
+        ("body", "robot", "belief", "cov"),
+    ),
+    ("ragged cov", ("robot", "control_noise"), [[1, 0], [0]], ("body", "robot", "control_noise")),
+    ("mean wrong length", ("robot", "belief", "mean"), [0, 0], ("body", "robot", "belief", "mean")),
+    (
+        "NaN in mean",
+        ("robot", "belief", "mean"),
+        [0, NAN, 0],
+        ("body", "robot", "belief", "mean", 1),
+    ),
+    ("Infinity in controls", ("controls", 3), [float("inf"), 0.2], ("body", "controls", 3, 0)),
+    (
+        "zero radius",
+        ("robot", "shape", "radius"),
+        0,
+        ("body", "robot", "shape", "circle", "radius"),
+    ),
+    (
+        "negative radius",
+        ("obstacles", 0, "shape", "radius"),
+        -0.3,
+        ("body", "obstacles", 0, "shape", "circle", "radius"),
+    ),
+    ("zero dt", ("robot", "motion", "dt"), 0.0, ("body", "robot", "motion", "dt")),
+    ("zero resolution", ("grids", 0, "resolution"), 0, ("body", "grids", 0, "resolution")),
+    (
+        "probability above 1",
+        ("grids", 0, "probabilities", 5),
+        1.5,
+        ("body", "grids", 0, "probabilities", 5),
+    ),
+    ("grid length", ("grids", 0, "width"), 21, ("body", "grids", 0, "probabilities")),
+    (
+        "unknown model",
+        ("robot", "motion", "model"),
+        "hovercraft",
+        ("body", "robot", "motion", "model"),
+    ),
+    (
+        "unknown shape",
+        ("robot", "shape"),
+        {"type": "blob", "radius": 1},
+        ("body", "robot", "shape"),
+    ),
+    ("unknown sensor", ("sensors", 0, "type"), "lidar", ("body", "sensors", 0, "type")),
+    (
+        "unknown parameter",
+        ("robot", "parameters", "names"),
+        ["wheelbase"],
+        ("body", "robot", "parameters", "names", 0),
+    ),
+    ("controls wrong width", ("controls", 2), [1.0, 0.2, 0.0], ("body", "controls")),
+    (
+        "non-convex polygon",
+        ("robot", "shape"),
+        {"type": "polygon", "vertices": [[0, 0], [2, 0], [1, 0.2], [2, 2], [0, 2]]},
+        ("body", "robot", "shape"),
+    ),
+    (
+        "bicycle without wheelbase",
+        ("robot", "motion"),
+        {"model": "bicycle", "dt": 0.1, "parameters": {}},
+        ("body", "robot", "motion", "parameters"),
+    ),
+    ("negative samples", ("monte_carlo", "samples"), -5, ("body", "monte_carlo", "samples")),
+    (
+        "duplicate obstacle id",
+        ("obstacles", 1),
+        {"id": "o1", "shape": {"type": "circle", "radius": 0.1}, "mean": [3, 3]},
+        ("body", "obstacles", 1, "id"),
+    ),
+    (
+        "unknown field",
+        ("robot", "shape", "colour"),
+        "red",
+        ("body", "robot", "shape", "circle", "colour"),
+    ),
+]
+
+
+def _post(client, body) -> tuple[int, dict]:
+    # allow_nan: send NaN/Infinity literals the way a careless client would.
+    raw = json.dumps(body, allow_nan=True)
+    response = client.post("/v1/risk", content=raw, headers={"content-type": "application/json"})
+    return response.status_code, response.json()
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "loc"), [c[1:] for c in CASES], ids=[c[0] for c in CASES]
+)
+def test_bad_input_is_422_naming_the_field(client, request_body, path, value, loc):
+    if path == ("robot", "motion"):
+        request_body["robot"]["parameters"] = None  # its velocity_scale is a unicycle's
+    set_path(request_body, path, value)
+    status, body = _post(client, request_body)
+    assert status == 422, body
+    locs = [tuple(item["loc"]) for item in body["detail"]]
+    assert any(item[: len(loc)] == loc for item in locs), locs
+    assert all(item["msg"] for item in body["detail"])
+
+
+def test_rank_deficient_and_tiny_scale_covariances_are_fine(client, request_body):
+    request_body["robot"]["belief"]["cov"] = [[1e-8, 1e-8, 0], [1e-8, 1e-8, 0], [0, 0, 0]]
+    request_body["obstacles"][0]["cov"] = [[1e8, 0], [0, 1e-8]]
+    status, body = _post(client, request_body)
+    assert status == 200, body
+
+
+def test_malformed_json_is_422(client):
+    response = client.post(
+        "/v1/risk", content=b"{not json", headers={"content-type": "application/json"}
+    )
+    assert response.status_code == 422
+    assert response.json()["detail"][0]["loc"][0] == "body"
+
+
+def test_missing_field_is_422(client, request_body):
+    delete_path(request_body, ("robot", "belief"))
+    status, body = _post(client, request_body)
+    assert status == 422
+    assert ["body", "robot", "belief"] in [item["loc"] for item in body["detail"]]
+
+
+LIMITS = {
+    "max_samples": 1000,
+    "max_steps": 10,
+    "max_grid_cells": 100,
+    "max_collision_checks": 100_000,
+    "max_sample_states": 50_000,
+    "max_objects": 1,
+    "max_landmarks": 0,
+}
+
+
+@pytest.mark.parametrize(("limit", "maximum"), LIMITS.items(), ids=list(LIMITS))
+def test_over_limit_is_413_before_any_heavy_work(request_body, monkeypatch, limit, maximum):
+    def refuse(*args, **kwargs):
+        raise AssertionError("the engine ran although the request is over a limit")
+
+    for name in ("assess", "predict"):
+        monkeypatch.setattr(risk, name, refuse)
+    monkeypatch.setattr(convert, "robot_of", refuse)
+    client = small_limits_client(**{limit: maximum})
+    request_body["monte_carlo"]["samples"] = 5000
+    status, body = _post(client, request_body)
+    assert status == 413, body
+    assert body["detail"][0]["loc"] == ["body", limit]
+    assert limit in body["detail"][0]["msg"]
+
+
+def test_body_over_size_limit_is_413():
+    client = small_limits_client(max_body_bytes=1000)
+    response = client.post("/v1/risk", content=b"[" + b"0," * 2000 + b"0]")
+    assert response.status_code == 413
+    assert "max_body_bytes" in response.json()["detail"][0]["msg"]
+
+
+def test_error_bodies_are_valid_json_with_nan_input(client, request_body):
+    request_body["obstacles"][0]["mean"] = [NAN, float("-inf")]
+    raw = json.dumps(request_body, allow_nan=True)
+    response = client.post("/v1/risk", content=raw, headers={"content-type": "application/json"})
+    assert response.status_code == 422
+    json.loads(response.text)  # strict JSON: no NaN literals echoed back
+    assert "NaN" not in response.text and "Infinity" not in response.text

@@ -1,0 +1,89 @@
+"""Motion models: Jacobians against central differences, and known steps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from occrisk_service.engine.errors import InvalidInputError
+from occrisk_service.engine.motion import Bicycle, LinearModel, MotionModel, PointModel, Unicycle
+
+MODELS = [
+    Unicycle(dt=0.1),
+    Unicycle(dt=0.05, velocity_scale=1.1, yaw_rate_scale=0.9),
+    Bicycle(dt=0.1, wheelbase=2.5),
+    PointModel(dt=0.2),
+    LinearModel(dt=0.1, a=np.array([[1.0, 0.1, 0], [0, 1, 0.1], [0, 0, 0.9]]), b=np.eye(3)[:, :2]),
+]
+
+
+def numeric_jacobian(fun, x, eps=1e-6):
+    cols = []
+    for k in range(x.shape[1]):
+        e = np.zeros_like(x)
+        e[:, k] = eps
+        cols.append((fun(x + e) - fun(x - e)) / (2 * eps))
+    return np.stack(cols, axis=-1)
+
+
+finite = st.floats(-2.0, 2.0, allow_nan=False)
+
+
+@pytest.mark.parametrize("model", MODELS, ids=lambda m: m.name)
+@settings(max_examples=25, deadline=None)
+@given(data=st.data())
+def test_jacobians_match_central_differences(model: MotionModel, data):
+    n, m, p = model.n_state, model.n_control, model.nominal_parameters.size
+    x = np.array([data.draw(st.lists(finite, min_size=n, max_size=n))])
+    u = np.array([data.draw(st.lists(finite, min_size=m, max_size=m))])
+    if model.name == "bicycle":
+        u[:, 1] = np.clip(u[:, 1], -1.0, 1.0)  # steering well inside (-pi/2, pi/2)
+    theta = model.nominal_parameters[None, :] * (1 + 0.1 * np.arange(p))
+    jac = model.jacobians(x, u, theta)
+    np.testing.assert_allclose(
+        jac.state, numeric_jacobian(lambda z: model.step(z, u, theta), x), atol=1e-7
+    )
+    np.testing.assert_allclose(
+        jac.control, numeric_jacobian(lambda z: model.step(x, z, theta), u), atol=1e-7
+    )
+    if p:
+        np.testing.assert_allclose(
+            jac.parameters, numeric_jacobian(lambda z: model.step(x, u, z), theta), atol=1e-7
+        )
+    assert jac.parameters.shape == (1, n, p)
+
+
+def test_unicycle_is_the_lesson_model():
+    x = np.array([[1.0, 2.0, 0.3]])
+    out = Unicycle(dt=0.1).step(x, np.array([[1.0, 0.2]]), np.ones((1, 2)))
+    expected = [1.0 + np.cos(0.3) * 0.1, 2.0 + np.sin(0.3) * 0.1, 0.3 + 0.02]
+    np.testing.assert_allclose(out[0], expected, rtol=0, atol=1e-15)
+
+
+def test_bicycle_turns_on_a_circle_of_radius_wheelbase_over_tan_steering():
+    model = Bicycle(dt=0.001, wheelbase=2.0)
+    x = np.zeros((1, 3))
+    delta = 0.3
+    for _ in range(2000):
+        x = model.step(x, np.array([[1.0, delta]]), np.array([[2.0]]))
+    radius = 2.0 / np.tan(delta)
+    centre = np.array([0.0, radius])
+    np.testing.assert_allclose(np.linalg.norm(x[0, :2] - centre), radius, rtol=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("build", "loc"),
+    [
+        (lambda: Unicycle(dt=0.0), ("dt",)),
+        (lambda: Unicycle(dt=float("nan")), ("dt",)),
+        (lambda: Bicycle(dt=0.1, wheelbase=-1.0), ("wheelbase",)),
+        (lambda: LinearModel(dt=0.1, a=np.eye(3), b=np.ones((2, 1))), ("B",)),
+        (lambda: LinearModel(dt=0.1, a=np.ones((2, 3)), b=np.ones((2, 1))), ("A",)),
+    ],
+)
+def test_invalid_models_name_the_field(build, loc):
+    with pytest.raises(InvalidInputError) as info:
+        build()
+    assert info.value.loc == loc

@@ -1,0 +1,135 @@
+"""Collision probabilities end to end in the engine: Monte Carlo against exact
+analytic values, FCL against the vectorized pre-test, static-world semantics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from occrisk_service.engine import risk
+from occrisk_service.engine.gaussian import sample_normal
+from occrisk_service.engine.motion import PointModel, Unicycle
+from occrisk_service.engine.obstacles import Obstacle, sampled_collisions
+from occrisk_service.engine.sampling import sample_trajectories
+from occrisk_service.engine.shapes import Circle, Polygon, rectangle
+
+from ..conftest import assert_within_se, uncertainty
+
+
+def binomial_se(p: np.ndarray, n: int) -> np.ndarray:
+    # Floor at 1/n so that p = 0 against a tiny exact value is not a false alarm.
+    return np.sqrt(np.maximum(p * (1 - p), 1.0 / n) / n)
+
+
+def point_robot(**kw) -> risk.Robot:
+    return risk.Robot(PointModel(dt=0.1), uncertainty(2, 2, **kw), Circle(0.25))
+
+
+def test_monte_carlo_matches_exact_analytic_for_a_linear_model():
+    robot = point_robot(
+        cov0=np.diag([0.01, 0.02]),
+        process_noise=np.diag([2e-3, 1e-3]),
+        control_noise=np.diag([0.05, 0.02]),
+    )
+    obstacle = Obstacle("o", Circle(0.3), np.array([1.0, 0.1]), np.diag([0.02, 0.01]))
+    controls = np.tile([1.0, 0.0], (20, 1))
+    n = 20_000
+    report = risk.assess(
+        robot, controls, obstacles=[obstacle], monte_carlo=risk.MonteCarloOptions(n, 3)
+    )
+    p = report.obstacles[0].p_collision
+    assert p.analytic_kind == "exact" and report.belief.exact
+    assert p.monte_carlo is not None
+    assert p.analytic.max() > 0.3  # the test passes through the obstacle
+    assert_within_se(p.monte_carlo, p.analytic, binomial_se(p.analytic, n))
+    t = report.trajectory
+    assert t.lower_bound == pytest.approx(p.analytic.max())
+    assert t.monte_carlo_ci95 is not None and t.monte_carlo is not None
+    assert t.monte_carlo_ci95[1] >= t.lower_bound
+    assert t.monte_carlo <= t.upper_bound
+
+
+def test_static_obstacle_and_still_robot_trajectory_equals_single_state_probability():
+    """The obstacle centre is drawn once per trajectory: a robot that does not move
+    collides over the whole trajectory exactly when it collides at t = 0."""
+    robot = point_robot()
+    obstacle = Obstacle("o", Circle(0.3), np.array([0.6, 0.0]), np.diag([0.04, 0.04]))
+    controls = np.zeros((30, 2))
+    n = 20_000
+    report = risk.assess(
+        robot, controls, obstacles=[obstacle], monte_carlo=risk.MonteCarloOptions(n, 5)
+    )
+    p = report.obstacles[0].p_collision
+    single = float(p.analytic[0])
+    assert np.allclose(p.analytic, single)
+    assert p.monte_carlo is not None and np.all(p.monte_carlo == p.monte_carlo[0])
+    traj = report.trajectory.monte_carlo
+    assert traj is not None
+    assert traj == p.monte_carlo[0]
+    assert_within_se(traj, single, binomial_se(np.array(single), n))
+    rerolled = 1 - (1 - single) ** 31
+    assert abs(traj - rerolled) > 20 * binomial_se(np.array(single), n)
+
+
+SHAPES = {
+    "circle": Circle(0.3),
+    "rectangle": rectangle(0.6, 0.25, yaw=0.4),
+    "triangle": Polygon(np.array([[0.3, 0.0], [-0.2, 0.25], [-0.1, -0.3]])),
+    "offset square": Polygon(np.array([[0.1, 0.1], [0.5, 0.1], [0.5, 0.5], [0.1, 0.5]])),
+}
+
+
+@pytest.mark.parametrize("robot_shape", ["rectangle", "triangle", "circle"])
+@pytest.mark.parametrize("obstacle_shape", list(SHAPES))
+def test_fcl_and_vectorized_pretest_agree_on_every_sample(robot_shape, obstacle_shape):
+    model = Unicycle(dt=0.1)
+    unc = uncertainty(
+        3,
+        2,
+        cov0=np.diag([0.05, 0.05, 0.3]),
+        process_noise=np.diag([1e-3, 1e-3, 0.02]),
+        parameter_mean=np.ones(2),
+        parameter_cov=np.zeros((2, 2)),
+    )
+    controls = np.tile([1.0, 0.5], (10, 1))
+    states, _ = sample_trajectories(model, unc, controls, 300, np.random.default_rng(4))
+    obstacle = Obstacle("o", SHAPES[obstacle_shape], np.array([0.5, 0.2]), np.diag([0.05, 0.05]))
+    centres = sample_normal(obstacle.mean, obstacle.cov, 300, np.random.default_rng(5))
+    shape = SHAPES[robot_shape]
+    fast, queries = sampled_collisions(shape, states, obstacle, centres, pretest=True)
+    slow, all_queries = sampled_collisions(shape, states, obstacle, centres, pretest=False)
+    assert all_queries == states.shape[0] * states.shape[1]
+    np.testing.assert_array_equal(fast, slow)
+    # The sample is informative: collisions and misses, and some ambiguous pairs that
+    # only FCL could settle (none for circles, where the pre-test is exact).
+    assert 0.05 < fast.mean() < 0.95
+    if robot_shape != "circle" or obstacle_shape != "circle":
+        assert queries > 0
+
+
+@pytest.mark.parametrize("obstacle_shape", ["rectangle", "triangle"])
+def test_bounding_circle_bounds_contain_the_monte_carlo_estimate(obstacle_shape):
+    model = Unicycle(dt=0.1)
+    unc = uncertainty(
+        3,
+        2,
+        cov0=np.diag([0.02, 0.02, 0.05]),
+        process_noise=np.diag([1e-3, 1e-3, 1e-3]),
+        parameter_mean=np.ones(2),
+        parameter_cov=np.zeros((2, 2)),
+    )
+    robot = risk.Robot(model, unc, rectangle(0.5, 0.3))
+    obstacle = Obstacle("o", SHAPES[obstacle_shape], np.array([1.2, 0.3]), np.diag([0.01, 0.01]))
+    n = 5_000
+    report = risk.assess(
+        robot,
+        np.tile([1.0, 0.3], (20, 1)),
+        obstacles=[obstacle],
+        monte_carlo=risk.MonteCarloOptions(n, 6),
+    )
+    p = report.obstacles[0].p_collision
+    assert p.analytic_kind == "upper_bound"
+    assert p.monte_carlo_ci95 is not None and p.analytic_lower_bound is not None
+    assert np.all(p.analytic >= p.monte_carlo_ci95[:, 0])
+    assert np.all(p.analytic_lower_bound <= p.monte_carlo_ci95[:, 1])
+    assert np.all(p.analytic_lower_bound <= p.analytic)
