@@ -14,11 +14,16 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+#: Largest magnitude accepted for any number (m, rad, s and their squares alike): far
+#: beyond any physical robot, and small enough that squares and sums stay finite.
+MAX_MAGNITUDE = 1e15
+
+Finite = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False, le=MAX_MAGNITUDE)]
 Probability = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
 Vector = list[Finite]
 Matrix = list[list[Finite]]
+OutMatrix = list[list[float]]
 Point = Annotated[list[Finite], Field(min_length=2, max_length=2)]
 Interval = Annotated[list[float], Field(min_length=2, max_length=2)]
 AnalyticKind = Literal["exact", "upper_bound", "estimate"]
@@ -148,16 +153,16 @@ class RiskRequest(PropagateRequest):
 
 
 class Moments(_Model):
-    mean: Matrix
-    cov: list[Matrix]
+    mean: OutMatrix
+    cov: list[OutMatrix]
 
 
 class BeliefOut(_Model):
     """Belief at t = 0..T: ``mean`` (T+1, n), ``cov`` (T+1, n, n). ``method`` says how:
     ``exact`` (linear model) or ``linearized`` (first-order, EKF prediction)."""
 
-    mean: Matrix
-    cov: list[Matrix]
+    mean: OutMatrix
+    cov: list[OutMatrix]
     method: Literal["exact", "linearized"]
     monte_carlo: Moments | None = None
 
@@ -178,8 +183,8 @@ class PCollision(_Model):
 class Relative(_Model):
     """Relative position r = p_robot - c: mean (T+1, 2), cov (T+1, 2, 2)."""
 
-    mean: Matrix
-    cov: list[Matrix]
+    mean: OutMatrix
+    cov: list[OutMatrix]
 
 
 class ObstacleRisk(_Model):
@@ -198,8 +203,8 @@ class MeasurementOut(_Model):
 
     sensor: str
     landmark: int
-    mean: Matrix
-    cov: list[Matrix]
+    mean: OutMatrix
+    cov: list[OutMatrix]
 
 
 class TrajectoryPCollision(_Model):

@@ -204,6 +204,17 @@ def test_over_limit_is_413_before_any_heavy_work(request_body, monkeypatch, limi
     assert limit in body["detail"][0]["msg"]
 
 
+def test_grid_work_over_limit_is_413_before_the_engine_runs(request_body, monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("the engine ran although the request is over a limit")
+
+    monkeypatch.setattr(risk, "assess", refuse)
+    request_body["robot"]["shape"]["radius"] = 5.0  # a big footprint on a 0.2 m grid
+    status, body = _post(small_limits_client(max_grid_work=10_000_000), request_body)
+    assert status == 413, body
+    assert body["detail"][0]["loc"] == ["body", "max_grid_work"]
+
+
 def test_body_over_size_limit_is_413():
     client = small_limits_client(max_body_bytes=1000)
     response = client.post("/v1/risk", content=b"[" + b"0," * 2000 + b"0]")

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 from occrisk import wire
 
+from ..engine import grid as grid_mod
+from ..engine import risk
 from ..engine.errors import LimitExceededError
+from ..engine.shapes import Shape
 from .settings import Settings
 
 
@@ -32,6 +37,16 @@ def check_limits(request: wire.PropagateRequest, settings: Settings) -> None:
             samples * (steps + 1) * objects,
             settings.max_collision_checks,
         )
+
+
+def check_grid_work(
+    grids: Sequence[risk.Grid], shape: Shape, steps: int, samples: int, settings: Settings
+) -> None:
+    """Footprint-cell tests the grids will need: for each grid, K candidate cells per pose
+    times (steps + 1) times (the analytic rule's points + Monte Carlo samples)."""
+    poses = (steps + 1) * (grid_mod.GAUSSIAN_DEFAULT_POINTS + samples)
+    work = sum(grid_mod.candidate_count(g.grid, shape) * poses for g in grids)
+    _check("max_grid_work", work, settings.max_grid_work)
 
 
 def _check(limit: str, value: int, maximum: int) -> None:

@@ -22,4 +22,6 @@ class Settings(BaseSettings):
     max_sample_states: int = 20_000_000
     #: samples x (steps + 1) x (obstacles + grids): collision checks of one request.
     max_collision_checks: int = 50_000_000
+    #: footprint-cell tests over all grids: candidate cells x (steps + 1) x (4096 + samples).
+    max_grid_work: int = 1_000_000_000
     max_body_bytes: int = 32 * 1024 * 1024

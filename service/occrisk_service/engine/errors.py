@@ -34,7 +34,7 @@ class LimitExceededError(OccriskError):
     """A request asks for more work than the configured limit allows."""
 
     def __init__(self, limit: str, value: float, maximum: float) -> None:
-        super().__init__(f"{limit} = {value:g} exceeds the configured maximum {maximum:g}")
+        super().__init__(f"{limit} = {value} exceeds the configured maximum {maximum}")
         self.limit = limit
         self.value = value
         self.maximum = maximum

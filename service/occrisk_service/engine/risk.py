@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import grid as grid_mod
+from .errors import InvalidInputError
 from .gaussian import sample_normal
 from .intervals import wilson_interval
 from .motion import MotionModel
@@ -175,7 +176,13 @@ class RiskReport:
 def predict(robot: Robot, controls: FloatArray, sensors: Sequence[Sensor]) -> PropagationReport:
     """Analytic belief at every state and the predicted measurements of every sensor."""
     belief = propagate(robot.model, robot.uncertainty, controls)
-    times = robot.model.dt * np.arange(belief.mean.shape[0])
+    if not (np.all(np.isfinite(belief.mean)) and np.all(np.isfinite(belief.cov))):
+        raise InvalidInputError(
+            "the belief overflowed to a non-finite value; check the magnitudes of the "
+            "controls, dt, noise and parameters",
+            ("controls",),
+        )
+    times = robot.model.dt * np.arange(belief.mean.shape[0], dtype=np.float64)
     measurements = []
     for s in sensors:
         mean, cov = range_bearing(s.sensor, belief.mean, belief.cov, robot.model.heading_index)
@@ -254,6 +261,12 @@ def assess(
         rng = np.random.default_rng(monte_carlo.seed)
         n = monte_carlo.samples
         states, _ = sample_trajectories(robot.model, robot.uncertainty, controls, n, rng)
+        if not np.all(np.isfinite(states)):
+            raise InvalidInputError(
+                "sampled states overflowed to non-finite values; check the magnitudes of "
+                "the controls, dt, noise and parameters",
+                ("controls",),
+            )
         poses = poses_of(robot, states)
         any_hit = np.zeros(n, dtype=bool)
         fcl_queries = 0
@@ -276,6 +289,11 @@ def assess(
             if progress:
                 progress(done / total)
         mean, cov = sample_moments(states)
+        if not np.all(np.isfinite(cov)):
+            raise InvalidInputError(
+                "the sample covariance overflowed; check the magnitudes of the inputs",
+                ("controls",),
+            )
         summary = MonteCarloSummary(n, monte_carlo.seed, mean, cov, fcl_queries)
         k = int(any_hit.sum())
         lo, hi = wilson_interval(k, n)

@@ -40,16 +40,15 @@ class Polygon:
             raise InvalidInputError("vertices must have shape (K, 2) with K >= 3", ("vertices",))
         if not np.all(np.isfinite(v)):
             raise InvalidInputError("vertices must be finite", ("vertices",))
-        edges = np.roll(v, -1, axis=0) - v
-        cross = (
-            edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1]
-            - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
-        )
-        scale = float(np.max(np.abs(v))) ** 2
-        if np.all(cross <= 1e-12 * scale):
+        # Judge convexity on the polygon scaled to unit size: no overflow, scale-free.
+        u = v / np.max(np.abs(v)) if np.any(v) else v
+        edges = np.roll(u, -1, axis=0) - u
+        nxt = np.roll(edges, -1, axis=0)
+        cross = edges[:, 0] * nxt[:, 1] - edges[:, 1] * nxt[:, 0]
+        if np.all(cross <= 1e-12):
             v = v[::-1]
             cross = -cross[::-1]
-        if not np.all(cross > 1e-12 * scale):
+        if not np.all(cross > 1e-12):
             raise InvalidInputError(
                 "vertices must form a convex polygon with non-zero area, "
                 "listed in order (clockwise or counter-clockwise)",

@@ -11,7 +11,7 @@ from occrisk import wire
 
 from ...engine import risk
 from .. import convert
-from ..limits import check_limits
+from ..limits import check_grid_work, check_limits
 from ..responses import propagate_response, risk_response
 from ..settings import Settings
 from .deps import get_settings
@@ -32,20 +32,26 @@ def post_risk(
     check_limits(request, settings)
     robot = convert.robot_of(request.robot)
     controls = convert.controls_of(request.controls, robot.model)
+    grids = convert.grids_of(request.grids)
     monte_carlo = None
     if request.monte_carlo is not None:
         seed = request.monte_carlo.seed
         monte_carlo = risk.MonteCarloOptions(
             request.monte_carlo.samples, secrets.randbits(63) if seed is None else seed
         )
-    report = risk.assess(
-        robot,
-        controls,
-        obstacles=convert.obstacles_of(request.obstacles),
-        grids=convert.grids_of(request.grids),
-        sensors=convert.sensors_of(request.sensors),
-        monte_carlo=monte_carlo,
-    )
+    samples = monte_carlo.samples if monte_carlo else 0
+    check_grid_work(grids, robot.shape, controls.shape[0], samples, settings)
+    obstacles = convert.obstacles_of(request.obstacles)
+    sensors = convert.sensors_of(request.sensors)
+    with convert.engine_errors():
+        report = risk.assess(
+            robot,
+            controls,
+            obstacles=obstacles,
+            grids=grids,
+            sensors=sensors,
+            monte_carlo=monte_carlo,
+        )
     return risk_response(report)
 
 
@@ -57,4 +63,6 @@ def post_propagate(
     check_limits(request, settings)
     robot = convert.robot_of(request.robot)
     controls = convert.controls_of(request.controls, robot.model)
-    return propagate_response(risk.predict(robot, controls, convert.sensors_of(request.sensors)))
+    sensors = convert.sensors_of(request.sensors)
+    with convert.engine_errors():
+        return propagate_response(risk.predict(robot, controls, sensors))
