@@ -10,10 +10,10 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-from occrisk_service.engine.disc import p_disc
 from scipy import integrate
 
 from occrisk_service.engine import risk
+from occrisk_service.engine.disc import p_disc
 from occrisk_service.engine.motion import Unicycle
 from occrisk_service.engine.obstacles import Obstacle, sampled_collisions
 from occrisk_service.engine.propagation import Uncertainty
@@ -130,8 +130,16 @@ def main() -> None:
         ),
         5,
     )
-    base = median_seconds(lambda: lesson_loop(1_000), 1) * 10
-    row("assess: lab + 1 obstacle, 10k samples", ours, base, "lesson loop alone (1k, x10)")
+    lab_states, _ = sample_trajectories(model, unc, controls, 10_000, np.random.default_rng(3))
+    lab_centres = np.tile(circle.mean, (10_000, 1))
+
+    def naive() -> None:
+        lesson_loop(1_000)  # scaled x10 below, like row 1
+        sampled_collisions(robot.shape, lab_states, circle, lab_centres, pretest=False)
+
+    loop = 9 * median_seconds(lambda: lesson_loop(1_000), 1)
+    base = loop + median_seconds(naive, 1)
+    row("assess: lab + 1 obstacle, 10k samples", ours, base, "lesson loop + all pairs via FCL")
 
 
 if __name__ == "__main__":

@@ -58,6 +58,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.stats import norm, qmc
 
 from .errors import InvalidInputError
+from .gaussian import PSD_RTOL, SYMMETRY_RTOL
 from .shapes import Circle, Polygon, Shape, posed_vertices
 
 FloatArray = NDArray[np.float64]
@@ -105,8 +106,6 @@ MC_METHOD = "splitmix64_cells_drawn_once_per_sample"
 _CHUNK_ELEMENTS = 1 << 16
 # Sampled poses per chunk of steps in p_collision_gaussian.
 _GAUSSIAN_CHUNK_POSES = 1 << 18
-_SYMMETRY_RTOL = 1e-9
-_PSD_RTOL = 1e-9
 
 
 # --------------------------------------------------------------------------- grid
@@ -560,10 +559,10 @@ def p_collision_gaussian(
             ("cov",),
         )
     scale = np.maximum(np.abs(sigma).max(axis=(1, 2)), np.finfo(float).tiny)
-    if np.any(np.abs(sigma - sigma.transpose(0, 2, 1)).max(axis=(1, 2)) > _SYMMETRY_RTOL * scale):
+    if np.any(np.abs(sigma - sigma.transpose(0, 2, 1)).max(axis=(1, 2)) > SYMMETRY_RTOL * scale):
         raise InvalidInputError("cov must be symmetric", ("cov",))
     sigma = 0.5 * (sigma + sigma.transpose(0, 2, 1))
-    if t and np.any(np.linalg.eigvalsh(sigma)[:, 0] < -_PSD_RTOL * scale):
+    if t and np.any(np.linalg.eigvalsh(sigma)[:, 0] < -PSD_RTOL * scale):
         raise InvalidInputError("cov must be positive semi-definite", ("cov",))
     if isinstance(n_points, bool) or not isinstance(n_points, int | np.integer):
         raise InvalidInputError("n_points must be an integer power of two", ("n_points",))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import secrets
 from typing import Annotated
 
+import numpy as np
 from fastapi import APIRouter, Depends
 
 from occrisk import wire
@@ -23,15 +24,21 @@ ERRORS: dict[int | str, dict] = {
 }
 
 
+def _robot_and_controls(
+    request: wire.PropagateRequest, settings: Settings
+) -> tuple[risk.Robot, np.ndarray]:
+    check_limits(request, settings)
+    robot = convert.robot_of(request.robot)
+    return robot, convert.controls_of(request.controls, robot.model)
+
+
 # Plain `def`: the numerics are CPU-bound and run in the thread pool.
 @router.post("/risk", response_model=wire.RiskResponse, responses=ERRORS)
 def post_risk(
     request: wire.RiskRequest, settings: Annotated[Settings, Depends(get_settings)]
 ) -> wire.RiskResponse:
     """Per-step and whole-trajectory collision probabilities, analytic and Monte Carlo."""
-    check_limits(request, settings)
-    robot = convert.robot_of(request.robot)
-    controls = convert.controls_of(request.controls, robot.model)
+    robot, controls = _robot_and_controls(request, settings)
     grids = convert.grids_of(request.grids)
     monte_carlo = None
     if request.monte_carlo is not None:
@@ -60,9 +67,7 @@ def post_propagate(
     request: wire.PropagateRequest, settings: Annotated[Settings, Depends(get_settings)]
 ) -> wire.PropagateResponse:
     """Analytic belief at every state and predicted measurements (no collision checks)."""
-    check_limits(request, settings)
-    robot = convert.robot_of(request.robot)
-    controls = convert.controls_of(request.controls, robot.model)
+    robot, controls = _robot_and_controls(request, settings)
     sensors = convert.sensors_of(request.sensors)
     with convert.engine_errors():
         return propagate_response(risk.predict(robot, controls, sensors))
