@@ -10,6 +10,7 @@ as 422 errors with the offending field's ``loc``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -87,6 +88,19 @@ class Polygon(_Model):
 
 
 Shape = Annotated[Circle | Rectangle | Polygon, Field(discriminator="type")]
+_SHAPE_TAGS = frozenset({"circle", "rectangle", "polygon"})
+
+
+def field_loc(loc: Sequence[str | int]) -> list[str | int]:
+    """The path of a field in the request, from a pydantic error ``loc``: pydantic puts
+    the tag of a tagged union into the path (``shape.circle.radius``); the request has
+    no such key (``shape.radius``), so the tag is dropped."""
+    out: list[str | int] = []
+    for part in loc:
+        if part in _SHAPE_TAGS and out and out[-1] == "shape":
+            continue
+        out.append(part)
+    return out
 
 
 class Robot(_Model):

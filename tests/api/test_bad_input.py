@@ -69,13 +69,13 @@ CASES: list[tuple[str, tuple, object, tuple]] = [
         "zero radius",
         ("robot", "shape", "radius"),
         0,
-        ("body", "robot", "shape", "circle", "radius"),
+        ("body", "robot", "shape", "radius"),
     ),
     (
         "negative radius",
         ("obstacles", 0, "shape", "radius"),
         -0.3,
-        ("body", "obstacles", 0, "shape", "circle", "radius"),
+        ("body", "obstacles", 0, "shape", "radius"),
     ),
     ("zero dt", ("robot", "motion", "dt"), 0.0, ("body", "robot", "motion", "dt")),
     ("zero resolution", ("grids", 0, "resolution"), 0, ("body", "grids", 0, "resolution")),
@@ -129,7 +129,7 @@ CASES: list[tuple[str, tuple, object, tuple]] = [
         "unknown field",
         ("robot", "shape", "colour"),
         "red",
-        ("body", "robot", "shape", "circle", "colour"),
+        ("body", "robot", "shape", "colour"),
     ),
 ]
 

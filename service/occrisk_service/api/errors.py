@@ -15,6 +15,8 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from occrisk import wire
+
 from ..engine.errors import InvalidInputError, LimitExceededError, OccriskError
 
 logger = logging.getLogger("occrisk")
@@ -30,7 +32,7 @@ def error_item(loc: list[str | int] | tuple[str | int, ...], msg: str, kind: str
 
 async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
     items = [
-        error_item(e.get("loc", ()), str(e.get("msg", "")), str(e.get("type", "")))
+        error_item(wire.field_loc(e.get("loc", ())), str(e.get("msg", "")), str(e.get("type", "")))
         for e in exc.errors()
     ]
     return JSONResponse(status_code=422, content={"detail": items})
