@@ -268,6 +268,11 @@ class ModelsResponse(_Model):
     sensors: list[str]
 
 
+class HealthResponse(_Model):
+    status: Literal["ok"]
+    version: str
+
+
 class ErrorItem(_Model):
     loc: list[str | int]
     msg: str

@@ -115,21 +115,26 @@ def test_every_model_and_shape_runs(client, request_body):
             "mean": [2.0, 0.2],
         }
     )
-    for motion, mean, cov, controls, params in [
+    # o1 is a circle, box and tri polygons; the robot is a rectangle.
+    turning = ["upper_bound"] * 3
+    fixed = ["upper_bound", "exact", "exact"]
+    for motion, mean, cov, controls, params, expected in [
         (
             {"model": "bicycle", "dt": 0.1, "parameters": {"wheelbase": 0.5}},
             [0, 0, 0],
             np.zeros((3, 3)),
             [[1.0, 0.1]],
             {"names": ["wheelbase"], "mean": [0.5], "cov": [[1e-4]]},
+            turning,
         ),
-        ({"model": "point", "dt": 0.1}, [0, 0], np.zeros((2, 2)), [[1.0, 0.2]], None),
+        ({"model": "point", "dt": 0.1}, [0, 0], np.zeros((2, 2)), [[1.0, 0.2]], None, fixed),
         (
             {"model": "linear", "dt": 0.1, "A": np.eye(4).tolist(), "B": np.eye(4)[:, :2].tolist()},
             [0, 0, 0, 0],
             0.01 * np.eye(4),
             [[0.1, 0.02]],
             None,
+            fixed,
         ),
     ]:
         robot = request_body["robot"]
@@ -141,4 +146,4 @@ def test_every_model_and_shape_runs(client, request_body):
         response = client.post("/v1/risk", json=request_body)
         assert response.status_code == 200, (motion["model"], response.text)
         kinds = [o["p_collision"]["analytic_kind"] for o in response.json()["obstacles"]]
-        assert kinds == ["upper_bound"] * 3
+        assert kinds == expected, motion["model"]

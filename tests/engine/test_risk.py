@@ -133,3 +133,41 @@ def test_bounding_circle_bounds_contain_the_monte_carlo_estimate(obstacle_shape)
     assert np.all(p.analytic >= p.monte_carlo_ci95[:, 0])
     assert np.all(p.analytic_lower_bound <= p.monte_carlo_ci95[:, 1])
     assert np.all(p.analytic_lower_bound <= p.analytic)
+
+
+@pytest.mark.parametrize(
+    ("robot_shape", "obstacle_shape", "kind"),
+    [
+        ("rectangle", "triangle", "exact"),
+        ("triangle", "rectangle", "exact"),
+        ("circle", "rectangle", "upper_bound"),
+        ("rectangle", "circle", "upper_bound"),
+    ],
+)
+def test_non_turning_robot_region_integrals_match_monte_carlo(robot_shape, obstacle_shape, kind):
+    """A point-model robot does not turn: the collision region is the Minkowski sum,
+    integrated exactly (polygons) or bracketed within ~1e-3 (a disc involved)."""
+    robot = risk.Robot(
+        PointModel(dt=0.1),
+        uncertainty(2, 2, cov0=np.diag([0.02, 0.01]), process_noise=np.diag([1e-3, 2e-3])),
+        SHAPES[robot_shape],
+    )
+    obstacle = Obstacle("o", SHAPES[obstacle_shape], np.array([1.0, 0.15]), np.diag([0.01, 0.02]))
+    n = 20_000
+    report = risk.assess(
+        robot,
+        np.tile([1.0, 0.0], (20, 1)),
+        obstacles=[obstacle],
+        monte_carlo=risk.MonteCarloOptions(n, 8),
+    )
+    p = report.obstacles[0].p_collision
+    assert p.analytic_kind == kind
+    assert p.monte_carlo is not None and p.analytic.max() > 0.2
+    se = binomial_se(p.analytic, n)
+    if kind == "exact":
+        assert_within_se(p.monte_carlo, p.analytic, se)
+    else:
+        assert p.analytic_lower_bound is not None
+        assert np.all(p.analytic - p.analytic_lower_bound < 5e-3)
+        assert np.all(p.monte_carlo <= p.analytic + 4 * se)
+        assert np.all(p.monte_carlo >= p.analytic_lower_bound - 4 * se)

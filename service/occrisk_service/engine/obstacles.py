@@ -16,7 +16,8 @@ from numpy.typing import NDArray
 
 from . import fcl_adapter
 from .disc import p_disc
-from .shapes import Circle, Shape, bounding_radius, inscribed_radius
+from .region import minkowski_sum, p_convex_polygon, p_rounded_polygon_bounds
+from .shapes import Circle, Polygon, Shape, bounding_radius, inscribed_radius
 
 FloatArray = NDArray[np.float64]
 
@@ -24,11 +25,25 @@ EXACT_DISC_METHOD = (
     "gaussian_disc_integral: exact integral of the Gaussian relative-position density "
     "over the disc of summed radii"
 )
+EXACT_POLYGON_METHOD = (
+    "gaussian_polygon_integral: exact integral of the Gaussian relative-position density "
+    "over the Minkowski sum obstacle + (-robot) (both polygons; the robot does not turn)"
+)
+ROUNDED_POLYGON_METHOD = (
+    "rounded_polygon_bounds: the collision region polygon + disc lies between the polygon "
+    "plus an inscribed and plus a circumscribed 64-gon of the disc; the Gaussian "
+    "integral over the outer one is the upper bound, over the inner one the lower bound"
+)
 BOUNDING_DISC_METHOD = (
     "bounding_circles: exact Gaussian integral over the disc of summed bounding radii "
     "(robot about its pose origin, obstacle about its centre), which contains every "
     "colliding relative position, hence an upper bound; analytic_lower_bound uses the "
-    "inscribed radii"
+    "inscribed radius of the robot (0 if it does not contain its own origin)"
+)
+TURNING_POLYGON_METHOD = (
+    "turning_robot_bounds: the robot, whatever its heading, lies inside its bounding "
+    "circle and contains its inscribed circle; obstacle + those discs bound the collision "
+    "region (Gaussian integrals over polygon + 64-gon), upper and lower"
 )
 
 
@@ -72,24 +87,68 @@ def relative_position(
 
 
 def analytic_collision(
-    robot_shape: Shape, relative_mean: FloatArray, relative_cov: FloatArray, obstacle: Obstacle
+    robot_shape: Shape,
+    relative_mean: FloatArray,
+    relative_cov: FloatArray,
+    obstacle: Obstacle,
+    *,
+    robot_turns: bool,
 ) -> AnalyticCollision:
     """Analytic collision probability at each state from the relative-position Gaussian.
 
-    Circle vs circle: P(|r| <= r_robot + r_obstacle), exact. Other shapes: the same
-    integral with bounding radii (an upper bound) and with inscribed radii (a lower
-    bound, 0 where either shape does not contain its own origin).
+    The shapes overlap exactly when r lies in the Minkowski sum O + (-R) of the
+    obstacle O and the reflected robot R, so P = integral of N(r) over that region:
+
+    - circle vs circle: a disc, exact (:func:`disc.p_disc`);
+    - a fixed-orientation polygon robot (``robot_turns`` False) vs a polygon: a
+      polygon, exact (:func:`region.p_convex_polygon`);
+    - circle vs polygon, either way round: a polygon rounded by a disc, bracketed by
+      polygons to within ~1e-3 of the disc radius (:func:`region.p_rounded_polygon_bounds`);
+    - a polygon robot that turns with its heading: R lies inside its bounding circle
+      and contains its inscribed circle (0 if it does not contain its own origin),
+      which bound the region from outside and inside.
+
+    Parameters
+    ----------
+    robot_shape : Shape
+    relative_mean : array (T+1, 2)
+    relative_cov : array (T+1, 2, 2)
+    obstacle : Obstacle
+    robot_turns : bool
+        Whether the robot's footprint rotates with a (random) heading.
     """
-    if isinstance(robot_shape, Circle) and isinstance(obstacle.shape, Circle):
-        radius = robot_shape.radius + obstacle.shape.radius
+    obs = obstacle.shape
+    if isinstance(robot_shape, Circle) and isinstance(obs, Circle):
+        radius = robot_shape.radius + obs.radius
         return AnalyticCollision(
             p_disc(relative_mean, relative_cov, radius), "exact", EXACT_DISC_METHOD, None
         )
-    outer = bounding_radius(robot_shape) + bounding_radius(obstacle.shape)
-    inner = _sure_hit_distance(robot_shape, obstacle.shape)
-    upper = p_disc(relative_mean, relative_cov, outer)
-    lower = p_disc(relative_mean, relative_cov, inner) if inner > 0 else np.zeros_like(upper)
-    return AnalyticCollision(upper, "upper_bound", BOUNDING_DISC_METHOD, lower)
+    if isinstance(robot_shape, Polygon) and not robot_turns:
+        reflected = -robot_shape.vertices  # a point reflection keeps the polygon CCW
+        if isinstance(obs, Polygon):
+            region = minkowski_sum(obs.vertices, reflected)
+            value = p_convex_polygon(relative_mean, relative_cov, region)
+            return AnalyticCollision(value, "exact", EXACT_POLYGON_METHOD, None)
+        lower, upper = p_rounded_polygon_bounds(relative_mean, relative_cov, reflected, obs.radius)
+        return AnalyticCollision(upper, "upper_bound", ROUNDED_POLYGON_METHOD, lower)
+    if isinstance(robot_shape, Circle) and isinstance(obs, Polygon):
+        lower, upper = p_rounded_polygon_bounds(
+            relative_mean, relative_cov, obs.vertices, robot_shape.radius
+        )
+        return AnalyticCollision(upper, "upper_bound", ROUNDED_POLYGON_METHOD, lower)
+    # A turning polygon robot. Without an inscribed disc (the robot does not contain its
+    # own origin) nothing is a sure collision: the lower bound is 0.
+    outer, inner = bounding_radius(robot_shape), inscribed_radius(robot_shape)
+    lower = np.zeros(relative_mean.shape[0])
+    if isinstance(obs, Circle):
+        upper = p_disc(relative_mean, relative_cov, outer + obs.radius)
+        if inner > 0:
+            lower = p_disc(relative_mean, relative_cov, inner + obs.radius)
+        return AnalyticCollision(upper, "upper_bound", BOUNDING_DISC_METHOD, lower)
+    _, upper = p_rounded_polygon_bounds(relative_mean, relative_cov, obs.vertices, outer)
+    if inner > 0:
+        lower, _ = p_rounded_polygon_bounds(relative_mean, relative_cov, obs.vertices, inner)
+    return AnalyticCollision(upper, "upper_bound", TURNING_POLYGON_METHOD, lower)
 
 
 def sampled_collisions(

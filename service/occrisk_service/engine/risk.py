@@ -236,11 +236,16 @@ def assess(
     """
     prediction = predict(robot, controls, sensors)
     belief = prediction.belief
+    turns = robot.model.heading_index is not None
     obstacle_analytic = []
     for obstacle in obstacles:
         rel_mean, rel_cov = relative_position(belief.position_mean, belief.position_cov, obstacle)
         obstacle_analytic.append(
-            (rel_mean, rel_cov, analytic_collision(robot.shape, rel_mean, rel_cov, obstacle))
+            (
+                rel_mean,
+                rel_cov,
+                analytic_collision(robot.shape, rel_mean, rel_cov, obstacle, robot_turns=turns),
+            )
         )
     pose_mean, pose_cov = pose_moments(robot, belief)
     grid_analytic = [

@@ -48,6 +48,7 @@ def get_models() -> wire.ModelsResponse:
     )
 
 
-@router.get("/healthz", tags=["meta"])
-def healthz() -> dict[str, str]:
-    return {"status": "ok", "version": __version__}
+@router.get("/healthz", response_model=wire.HealthResponse, tags=["meta"])
+def healthz() -> wire.HealthResponse:
+    """Liveness: the service answers."""
+    return wire.HealthResponse(status="ok", version=__version__)
