@@ -291,11 +291,11 @@ CASES: dict[str, tuple] = {
     "aniso_tail_1e-200": (_toward(140.0, _ANISO, 31.5), _ANISO, 1.0, None),
     "aniso_tail_1e-250": (_toward(140.0, _ANISO, 35.1), _ANISO, 1.0, None),
 }
-# Tail cases named "..._1e-K" must land within a decade band around 1e-K.
+# Tail cases named "..._1e-K" without a band must land within 3 decades of 1e-K.
 for _name, (_m, _c, _r, _band) in list(CASES.items()):
     if _band is None and "_1e-" in _name:
         _k = int(_name.rsplit("_1e-", 1)[1])
-        CASES[_name] = (_m, _c, _r, (10.0 ** (-_k - 8), 10.0 ** (-_k + 8)))
+        CASES[_name] = (_m, _c, _r, (10.0 ** (-_k - 3), 10.0 ** (-_k + 3)))
 
 
 @functools.cache
@@ -343,7 +343,7 @@ def test_batch_mixes_paths_consistently():
 
 
 def test_far_below_underflow_log_is_accurate():
-    mean, cov = _toward(140.0, _ANISO, 120.0), _ANISO  # P ~ 1e-3000
+    mean, cov = _toward(140.0, _ANISO, 120.0), _ANISO  # P ~ 1e-3057
     ref = ref_p(mean, cov, 1.0)
     assert ref < mp.mpf(10) ** -2000
     log_p = log_p_disc(mean[None], cov[None], 1.0)[0]
@@ -420,7 +420,7 @@ def test_tiny_negative_eigenvalue_is_zero():
 
 @st.composite
 def gaussians(draw, well_conditioned: bool = False):
-    """(mean, cov, radius). well_conditioned: sigma >= 1e-3 R, ratio <= 30, P >~ 1e-30.
+    """(mean, cov, radius). well_conditioned: sigma >= 1e-3 R, ratio <= 30, mean <= 7 sigma out.
 
     The rigid-motion test needs the latter: rotating the inputs in floating point
     perturbs them by an ulp, which changes P by ~ eps * (R / sigma) * z + eps *
