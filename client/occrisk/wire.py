@@ -83,7 +83,7 @@ class Polygon(_Model):
     """Convex polygon, vertices in the body frame (relative to the pose / centre)."""
 
     type: Literal["polygon"] = "polygon"
-    vertices: list[Point] = Field(min_length=3)
+    vertices: list[Point] = Field(min_length=3, max_length=64)
     yaw: Finite = 0.0
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from occrisk_service.api import convert
@@ -110,7 +111,25 @@ CASES: list[tuple[str, tuple, object, tuple]] = [
         "non-convex polygon",
         ("robot", "shape"),
         {"type": "polygon", "vertices": [[0, 0], [2, 0], [1, 0.2], [2, 2], [0, 2]]},
-        ("body", "robot", "shape"),
+        ("body", "robot", "shape", "vertices"),
+    ),
+    (
+        "polygon with too many vertices",
+        ("robot", "shape"),
+        {"type": "polygon", "vertices": [[np.cos(a), np.sin(a)] for a in np.linspace(0, 6, 65)]},
+        ("body", "robot", "shape", "vertices"),
+    ),
+    (
+        "landmark on the robot",
+        ("sensors", 0, "landmarks"),
+        [[0, 0]],
+        ("body", "sensors", 0, "landmarks"),
+    ),
+    (
+        "nominal and uncertain parameter disagree",
+        ("robot", "motion", "parameters"),
+        {"velocity_scale": 2.0},
+        ("body", "robot", "motion", "parameters", "velocity_scale"),
     ),
     (
         "bicycle without wheelbase",
@@ -155,6 +174,30 @@ def test_bad_input_is_422_naming_the_field(client, request_body, path, value, lo
     assert all(item["msg"] for item in body["detail"])
 
 
+BICYCLE = {"model": "bicycle", "dt": 0.1, "parameters": {}}
+
+
+@pytest.mark.parametrize(
+    ("wheelbase_cov", "control_noise", "steering", "loc"),
+    [
+        ([[0.01]], None, 0.1, ["body", "robot", "parameters", "cov"]),  # sd 0.1 of mean 0.5
+        ([[1e-4]], None, 1.6, ["body", "controls", 0, 1]),
+        ([[1e-4]], [[0.0, 0.0], [0.0, 0.04]], 1.0, ["body", "controls", 0, 1]),  # 1 + 6 * 0.2
+    ],
+)
+def test_bicycle_samples_must_stay_physical(
+    client, request_body, wheelbase_cov, control_noise, steering, loc
+):
+    robot = request_body["robot"]
+    robot["motion"] = BICYCLE
+    robot["parameters"] = {"names": ["wheelbase"], "mean": [0.5], "cov": wheelbase_cov}
+    robot["control_noise"] = control_noise
+    request_body["controls"] = [[1.0, steering]] * 5
+    status, body = _post(client, request_body)
+    assert status == 422, body
+    assert body["detail"][0]["loc"] == loc
+
+
 def test_rank_deficient_and_tiny_scale_covariances_are_fine(client, request_body):
     request_body["robot"]["belief"]["cov"] = [[1e-8, 1e-8, 0], [1e-8, 1e-8, 0], [0, 0, 0]]
     request_body["obstacles"][0]["cov"] = [[1e8, 0], [0, 1e-8]]
@@ -178,6 +221,7 @@ def test_missing_field_is_422(client, request_body):
 
 
 LIMITS = {
+    "max_state_dim": 2,
     "max_samples": 1000,
     "max_steps": 10,
     "max_grid_cells": 100,
@@ -202,6 +246,19 @@ def test_over_limit_is_413_before_any_heavy_work(request_body, monkeypatch, limi
     assert status == 413, body
     assert body["detail"][0]["loc"] == ["body", limit]
     assert limit in body["detail"][0]["msg"]
+
+
+def test_fcl_budget_is_checked_before_fcl_runs(request_body, monkeypatch):
+    from occrisk_service.engine import fcl_adapter
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("FCL ran although the request is over its budget")
+
+    monkeypatch.setattr(fcl_adapter, "collide_posed", refuse)
+    request_body["obstacles"][0]["shape"] = {"type": "rectangle", "length": 0.6, "width": 0.4}
+    status, body = _post(small_limits_client(max_fcl_queries=10), request_body)
+    assert status == 413, body
+    assert body["detail"][0]["loc"] == ["body", "max_fcl_queries"]
 
 
 def test_grid_work_over_limit_is_413_before_the_engine_runs(request_body, monkeypatch):

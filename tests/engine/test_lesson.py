@@ -154,8 +154,8 @@ def test_problem2_one_dimensional_motion_and_sensing():
 
 
 def test_problem4_range_variance_by_delta_method():
-    """Var(r) ~ H Sigma H^T with H = (mu - c)^T / |mu - c|, and it matches sampling
-    when the position noise is small against the range."""
+    """Var(r) ~ H Sigma H^T with H = (mu - c)^T / |mu - c|; sampling agrees within the
+    standard error once the delta method's second-order term is accounted for."""
     mu, c = np.array([1.0, 2.0]), np.array([4.0, -2.0])
     sigma = np.array([[0.04, 0.01], [0.01, 0.02]])
     sensor = RangeBearingSensor(c[None, :], np.zeros((2, 2)))
@@ -163,10 +163,16 @@ def test_problem4_range_variance_by_delta_method():
     h = (mu - c) / np.linalg.norm(mu - c)
     np.testing.assert_allclose(cov[0, 0, 0, 0], h @ sigma @ h, rtol=1e-14)
     rng = np.random.default_rng(5)
-    x = rng.multivariate_normal(mu, sigma, size=400_000)
+    n = 400_000
+    x = rng.multivariate_normal(mu, sigma, size=n)
     r = np.linalg.norm(x - c, axis=1)
-    # Second-order terms are O(sigma^2 / range^2) ~ 1e-3 relative here.
-    np.testing.assert_allclose(r.var(), h @ sigma @ h, rtol=0.01)
+    # The delta method drops the second-order term 1/2 tr(G Sigma G Sigma), G = d2h/dx2 =
+    # (I - u u^T) / |mu - c|; for a Gaussian x that term is the leading correction.
+    g = (np.eye(2) - np.outer(h, h)) / np.linalg.norm(mu - c)
+    second_order = 0.5 * np.trace(g @ sigma @ g @ sigma)
+    se = np.sqrt(2.0 / (n - 1)) * r.var()  # SE of a sample variance (near-Gaussian r)
+    assert_within_se(r.var(ddof=1), h @ sigma @ h + second_order, se)
+    assert abs(r.var(ddof=1) - h @ sigma @ h) <= second_order + 4 * se
 
 
 def test_problem5_relative_position_moments():

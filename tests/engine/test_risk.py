@@ -129,9 +129,11 @@ def test_bounding_circle_bounds_contain_the_monte_carlo_estimate(obstacle_shape)
     )
     p = report.obstacles[0].p_collision
     assert p.analytic_kind == "upper_bound"
-    assert p.monte_carlo_ci95 is not None and p.analytic_lower_bound is not None
-    assert np.all(p.analytic >= p.monte_carlo_ci95[:, 0])
-    assert np.all(p.analytic_lower_bound <= p.monte_carlo_ci95[:, 1])
+    assert p.monte_carlo is not None and p.analytic_lower_bound is not None
+    se = binomial_se(p.monte_carlo, n)
+    assert p.monte_carlo.max() > 0.1  # the bounds are tested where they matter
+    assert np.all(p.analytic >= p.monte_carlo - 4 * se)
+    assert np.all(p.analytic_lower_bound <= p.monte_carlo + 4 * se)
     assert np.all(p.analytic_lower_bound <= p.analytic)
 
 
@@ -171,3 +173,42 @@ def test_non_turning_robot_region_integrals_match_monte_carlo(robot_shape, obsta
         assert np.all(p.analytic - p.analytic_lower_bound < 5e-3)
         assert np.all(p.monte_carlo <= p.analytic + 4 * se)
         assert np.all(p.monte_carlo >= p.analytic_lower_bound - 4 * se)
+
+
+def test_trajectory_bounds_bracket_monte_carlo_with_grids_and_label_linearization():
+    """The union bound includes grid estimates raised by their error allowance, so it
+    stays a bound; for a nonlinear model every method says the belief is linearized."""
+    from occrisk_service.engine.grid import OccupancyGrid
+
+    probabilities = np.zeros((20, 20))
+    probabilities[13:15, 10:14] = 0.9  # a block beside the path (y 0.3..0.5)
+    grid = risk.Grid("map", OccupancyGrid(np.array([-1.0, -1.0]), 0.1, 20, 20, probabilities))
+    model = Unicycle(dt=0.1)
+    unc = uncertainty(
+        3,
+        2,
+        cov0=np.diag([0.01, 0.01, 0.01]),
+        process_noise=np.diag([1e-4, 1e-4, 1e-3]),
+        parameter_mean=np.ones(2),
+        parameter_cov=np.zeros((2, 2)),
+    )
+    robot = risk.Robot(model, unc, Circle(0.15))
+    obstacle = Obstacle("o", Circle(0.2), np.array([0.9, -0.5]), np.diag([0.01, 0.01]))
+    n = 10_000
+    report = risk.assess(
+        robot,
+        np.tile([0.8, 0.0], (5, 1)),
+        obstacles=[obstacle],
+        grids=[grid],
+        monte_carlo=risk.MonteCarloOptions(n, 9),
+    )
+    t = report.trajectory
+    assert t.monte_carlo is not None and 0.05 < t.monte_carlo < 0.9
+    se = np.sqrt(t.monte_carlo * (1 - t.monte_carlo) / n)
+    assert t.upper_bound < 1.0  # informative
+    assert t.monte_carlo <= t.upper_bound + 4 * se
+    assert t.lower_bound is not None and t.lower_bound <= t.monte_carlo + 4 * se
+    methods = [report.obstacles[0].p_collision.analytic_method]
+    methods += [report.grids[0].p_collision.analytic_method, t.upper_bound_method]
+    assert all("linearized" in m for m in methods)
+    assert "allowance" in t.upper_bound_method

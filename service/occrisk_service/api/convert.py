@@ -25,13 +25,16 @@ Loc = tuple[str | int, ...]
 
 
 @contextmanager
-def located(*prefix: str | int) -> Iterator[None]:
-    """Prefix the ``loc`` of engine errors raised inside with the request path."""
+def located(*prefix: str | int, extend: bool = False) -> Iterator[None]:
+    """Give engine errors raised inside the request path ``prefix`` as their ``loc``.
+
+    With ``extend`` the engine's own ``loc`` (the field of the engine object it
+    checked, named as on the wire) is appended; otherwise ``prefix`` is the whole path.
+    """
     try:
         yield
     except InvalidInputError as exc:
-        # The engine's loc names its own argument; the wire path already names it.
-        raise InvalidInputError(exc.message, prefix) from None
+        raise InvalidInputError(exc.message, (*prefix, *exc.loc) if extend else prefix) from None
 
 
 @contextmanager
@@ -59,7 +62,7 @@ def covariance(rows: list[list[float]] | None, size: int, loc: Loc) -> np.ndarra
 
 
 def shape_of(spec: wire.Circle | wire.Rectangle | wire.Polygon, loc: Loc) -> shapes.Shape:
-    with located(*loc):
+    with located(*loc, extend=True):
         if isinstance(spec, wire.Circle):
             return shapes.Circle(spec.radius)
         if isinstance(spec, wire.Rectangle):
@@ -83,7 +86,7 @@ def motion_model(
         n = len(spec.A)
         a = matrix(spec.A, (n, n), (*loc, "A"))
         b = matrix(spec.B, (n, len(spec.B[0]) if spec.B else 0), (*loc, "B"))
-        with located(*loc):
+        with located(*loc, extend=True):
             return motion.LinearModel(dt=spec.dt, a=a, b=b)
     for name in ("A", "B"):
         if getattr(spec, name) is not None:
@@ -95,6 +98,13 @@ def motion_model(
                 f"(it has {list(cls.parameter_names) or 'none'})",
                 (*loc, "parameters", name),
             )
+    for name, mean in uncertain_means.items():
+        if name in spec.parameters and spec.parameters[name] != mean:
+            raise InvalidInputError(
+                f"{name} is given twice with different values: {spec.parameters[name]} here "
+                f"and mean {mean} in robot.parameters; give it once",
+                (*loc, "parameters", name),
+            )
     nominal = {**spec.parameters, **uncertain_means}
     if cls is motion.Bicycle and "wheelbase" not in nominal:
         raise InvalidInputError(
@@ -102,7 +112,7 @@ def motion_model(
             "or declare it uncertain in robot.parameters",
             (*loc, "parameters"),
         )
-    with located(*loc, "parameters"):
+    with located(*loc, "parameters", extend=True):
         return cls(dt=spec.dt, **nominal)
 
 
@@ -148,11 +158,43 @@ def robot_of(spec: wire.Robot, loc: Loc = ("body", "robot")) -> risk.Robot:
     return risk.Robot(model, uncertainty, shape_of(spec.shape, (*loc, "shape")))
 
 
-def controls_of(rows: list[list[float]], model: motion.MotionModel) -> np.ndarray:
-    loc: Loc = ("body", "controls")
-    if not rows:
-        return np.zeros((0, model.n_control))
-    return matrix(rows, (len(rows), model.n_control), loc)
+def controls_of(rows: list[list[float]], robot: risk.Robot) -> np.ndarray:
+    """Controls (T, m), with the checks only a motion model can make."""
+    model = robot.model
+    controls = (
+        matrix(rows, (len(rows), model.n_control), ("body", "controls"))
+        if rows
+        else np.zeros((0, model.n_control))
+    )
+    if isinstance(model, motion.Bicycle):
+        _check_bicycle(robot, controls)
+    return controls
+
+
+# Six standard deviations: a Gaussian puts less than 1e-9 of its mass beyond.
+_SIGMAS = 6.0
+
+
+def _check_bicycle(robot: risk.Robot, controls: np.ndarray) -> None:
+    """A bicycle needs wheelbase > 0 and |steering| < pi/2 (tan blows up) for every
+    sample the Monte Carlo may draw, not only for the means."""
+    unc = robot.uncertainty
+    wheelbase_sd = float(np.sqrt(unc.parameter_cov[0, 0]))
+    if unc.parameter_mean[0] - _SIGMAS * wheelbase_sd <= 0:
+        raise InvalidInputError(
+            f"the wheelbase's uncertainty allows wheelbases <= 0 (mean "
+            f"{unc.parameter_mean[0]:g} m, standard deviation {wheelbase_sd:g} m): the mean "
+            f"must exceed {_SIGMAS:g} standard deviations",
+            ("body", "robot", "parameters", "cov"),
+        )
+    steering_sd = float(np.sqrt(unc.control_noise[1, 1]))
+    bad = np.nonzero(np.abs(controls[:, 1]) + _SIGMAS * steering_sd >= np.pi / 2)[0]
+    if bad.size:
+        raise InvalidInputError(
+            f"steering must stay inside (-pi/2, pi/2) by {_SIGMAS:g} standard deviations of "
+            f"the control noise ({steering_sd:g} rad); got {controls[bad[0], 1]:g} rad",
+            ("body", "controls", int(bad[0]), 1),
+        )
 
 
 def obstacles_of(specs: list[wire.Obstacle]) -> list[Obstacle]:
@@ -194,6 +236,7 @@ def grids_of(specs: list[wire.Grid]) -> list[risk.Grid]:
                 if spec.probabilities is not None
                 else grid_mod.probabilities_from_ros(np.asarray(data), spec.unknown_probability)
             )
+        with located(*loc, extend=True):
             g = grid_mod.OccupancyGrid(
                 np.asarray(spec.origin, dtype=float),
                 spec.resolution,

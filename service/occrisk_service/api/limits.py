@@ -9,7 +9,7 @@ from occrisk import wire
 from ..engine import grid as grid_mod
 from ..engine import risk
 from ..engine.errors import LimitExceededError
-from ..engine.shapes import Shape
+from ..engine.shapes import Polygon, Shape
 from .settings import Settings
 
 
@@ -17,6 +17,8 @@ def check_limits(request: wire.PropagateRequest, settings: Settings) -> None:
     """Raise LimitExceededError (413) naming the first limit the request exceeds."""
     steps = len(request.controls)
     _check("max_steps", steps, settings.max_steps)
+    n = len(request.robot.belief.mean)
+    _check("max_state_dim", n, settings.max_state_dim)
     _check(
         "max_landmarks",
         sum(len(s.landmarks) for s in request.sensors),
@@ -31,7 +33,7 @@ def check_limits(request: wire.PropagateRequest, settings: Settings) -> None:
     if request.monte_carlo is not None:
         samples = request.monte_carlo.samples
         _check("max_samples", samples, settings.max_samples)
-        _check("max_sample_states", samples * (steps + 1), settings.max_sample_states)
+        _check("max_sample_states", samples * (steps + 1) * n, settings.max_sample_states)
         _check(
             "max_collision_checks",
             samples * (steps + 1) * objects,
@@ -45,7 +47,9 @@ def check_grid_work(
     """Footprint-cell tests the grids will need: for each grid, K candidate cells per pose
     times (steps + 1) times (the analytic rule's points + Monte Carlo samples)."""
     poses = (steps + 1) * (grid_mod.GAUSSIAN_DEFAULT_POINTS + samples)
-    work = sum(grid_mod.candidate_count(g.grid, shape) * poses for g in grids)
+    # A polygon footprint costs a separating-axis test per edge and candidate cell.
+    per_cell = max(1, shape.vertices.shape[0] // 4) if isinstance(shape, Polygon) else 1
+    work = sum(grid_mod.candidate_count(g.grid, shape) * poses * per_cell for g in grids)
     _check("max_grid_work", work, settings.max_grid_work)
 
 

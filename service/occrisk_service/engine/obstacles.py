@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from . import fcl_adapter
 from .disc import p_disc
+from .errors import LimitExceededError
 from .region import minkowski_sum, p_convex_polygon, p_rounded_polygon_bounds
 from .shapes import Circle, Polygon, Shape, bounding_radius, inscribed_radius
 
@@ -158,6 +159,7 @@ def sampled_collisions(
     centres: FloatArray,
     *,
     pretest: bool = True,
+    max_fcl_queries: int | None = None,
 ) -> tuple[NDArray[np.bool_], int]:
     """Collision indicators of sampled trajectories with one sampled obstacle each.
 
@@ -172,6 +174,8 @@ def sampled_collisions(
     pretest : bool
         Settle clear-cut samples with bounding/inscribed circles (vectorized) and send
         only the ambiguous ones to FCL. ``False`` sends every sample to FCL.
+    max_fcl_queries : int, optional
+        Refuse (LimitExceededError) before calling FCL if more pairs need it.
 
     Returns
     -------
@@ -190,6 +194,8 @@ def sampled_collisions(
         hits = np.zeros((n, steps), dtype=bool)
         ambiguous = np.ones((n, steps), dtype=bool)
     sample_idx, step_idx = np.nonzero(ambiguous)
+    if max_fcl_queries is not None and sample_idx.size > max_fcl_queries:
+        raise LimitExceededError("max_fcl_queries", int(sample_idx.size), max_fcl_queries)
     if sample_idx.size:
         obstacle_poses = np.column_stack([centres[sample_idx], np.zeros(sample_idx.size)])
         hits[sample_idx, step_idx] = fcl_adapter.collide_posed(

@@ -39,7 +39,14 @@ BoolArray = NDArray[np.bool_]
 
 UNION_BOUND_METHOD = (
     "union bound: min(1, sum over states and objects of the per-step analytic "
-    "probabilities or upper bounds)"
+    "probabilities or upper bounds; each grid estimate enters raised by its error "
+    f"allowance {grid_mod.GAUSSIAN_ABS_ERROR_ALLOWANCE:g} unless the grid has no "
+    "occupied cell)"
+)
+#: Appended to every analytic method when the belief is a first-order approximation.
+LINEARIZED_NOTE = (
+    "; for the linearized (first-order) Gaussian belief of a nonlinear model, not for the "
+    "true state distribution, which the Monte Carlo samples"
 )
 GRID_METHOD = (
     f"{grid_mod.GAUSSIAN_METHOD}: expectation over the Gaussian pose belief of "
@@ -184,8 +191,11 @@ def predict(robot: Robot, controls: FloatArray, sensors: Sequence[Sensor]) -> Pr
         )
     times = robot.model.dt * np.arange(belief.mean.shape[0], dtype=np.float64)
     measurements = []
-    for s in sensors:
-        mean, cov = range_bearing(s.sensor, belief.mean, belief.cov, robot.model.heading_index)
+    for i, s in enumerate(sensors):
+        try:
+            mean, cov = range_bearing(s.sensor, belief.mean, belief.cov, robot.model.heading_index)
+        except InvalidInputError as exc:
+            raise InvalidInputError(exc.message, ("sensors", i, *exc.loc)) from None
         measurements += [Measurement(s.id, k, mean[:, k], cov[:, k]) for k in range(mean.shape[1])]
     return PropagationReport(times, belief, measurements)
 
@@ -221,6 +231,7 @@ def assess(
     sensors: Sequence[Sensor] = (),
     monte_carlo: MonteCarloOptions | None = None,
     progress: Callable[[float], None] | None = None,
+    max_fcl_queries: int | None = None,
 ) -> RiskReport:
     """Per-step and whole-trajectory collision risk of one candidate trajectory.
 
@@ -233,6 +244,9 @@ def assess(
         None computes the analytic answers only.
     progress : callable, optional
         Called with the completed fraction in [0, 1] during Monte Carlo.
+    max_fcl_queries : int, optional
+        Budget of exact FCL checks over all obstacles; exceeding it raises
+        LimitExceededError before those checks run.
     """
     prediction = predict(robot, controls, sensors)
     belief = prediction.belief
@@ -252,7 +266,15 @@ def assess(
         grid_mod.p_collision_gaussian(g.grid, robot.shape, pose_mean, pose_cov) for g in grids
     ]
 
-    terms = [a.value for _, _, a in obstacle_analytic] + grid_analytic
+    # A grid term is an estimate: raised by its error allowance it bounds the true value.
+    # A grid with no possibly occupied cell is exactly 0 and needs none.
+    terms = [a.value for _, _, a in obstacle_analytic]
+    terms += [
+        np.minimum(1.0, value + grid_mod.GAUSSIAN_ABS_ERROR_ALLOWANCE)
+        if np.any(g.grid.probabilities > 0)
+        else value
+        for g, value in zip(grids, grid_analytic, strict=True)
+    ]
     upper = float(min(1.0, sum(float(np.sum(t)) for t in terms))) if terms else 0.0
     lower_terms = [a.value for _, _, a in obstacle_analytic if a.kind == "exact"]
     lower_terms += [a.lower_bound for _, _, a in obstacle_analytic if a.lower_bound is not None]
@@ -278,7 +300,10 @@ def assess(
         done, total = 0, max(len(obstacles) + len(grids), 1)
         for i, obstacle in enumerate(obstacles):
             centres = sample_normal(obstacle.mean, obstacle.cov, n, rng)
-            hits, queries = sampled_collisions(robot.shape, poses, obstacle, centres)
+            budget = None if max_fcl_queries is None else max_fcl_queries - fcl_queries
+            hits, queries = sampled_collisions(
+                robot.shape, poses, obstacle, centres, max_fcl_queries=budget
+            )
             fcl_queries += queries
             any_hit |= hits.any(axis=1)
             obstacle_mc[i] = _monte_carlo_series(hits)
@@ -304,6 +329,7 @@ def assess(
         lo, hi = wilson_interval(k, n)
         trajectory_mc = (k / n, (float(lo), float(hi)))
 
+    note = "" if belief.exact else LINEARIZED_NOTE
     obstacle_risks = []
     for obstacle, (rel_mean, rel_cov, a), mc in zip(
         obstacles, obstacle_analytic, obstacle_mc, strict=True
@@ -311,7 +337,7 @@ def assess(
         series = CollisionSeries(
             a.value,
             a.kind,
-            a.method,
+            a.method + note,
             a.lower_bound,
             *(mc if mc is not None else (None, None)),
         )
@@ -322,7 +348,7 @@ def assess(
             CollisionSeries(
                 value,
                 grid_mod.GAUSSIAN_KIND,
-                GRID_METHOD,
+                GRID_METHOD + note,
                 None,
                 *(mc if mc is not None else (None, None)),
             ),
@@ -331,9 +357,9 @@ def assess(
     ]
     trajectory = TrajectoryRisk(
         upper,
-        UNION_BOUND_METHOD,
+        UNION_BOUND_METHOD + note,
         lower if lower_terms else None,
-        MAX_LOWER_BOUND_METHOD,
+        MAX_LOWER_BOUND_METHOD + note,
         *(trajectory_mc if trajectory_mc is not None else (None, None)),
     )
     return RiskReport(

@@ -29,7 +29,7 @@ def _robot_and_controls(
 ) -> tuple[risk.Robot, np.ndarray]:
     check_limits(request, settings)
     robot = convert.robot_of(request.robot)
-    return robot, convert.controls_of(request.controls, robot.model)
+    return robot, convert.controls_of(request.controls, robot)
 
 
 # Plain `def`: the numerics are CPU-bound and run in the thread pool.
@@ -58,6 +58,7 @@ def post_risk(
             grids=grids,
             sensors=sensors,
             monte_carlo=monte_carlo,
+            max_fcl_queries=settings.max_fcl_queries,
         )
     return risk_response(report)
 
