@@ -83,7 +83,23 @@ def _sure_hit_distance(robot_shape: Shape, obstacle_shape: Shape) -> float:
 def relative_position(
     position_mean: FloatArray, position_cov: FloatArray, obstacle: Obstacle
 ) -> tuple[FloatArray, FloatArray]:
-    """Mean (T+1, 2) and covariance (T+1, 2, 2) of r = p - c at each state."""
+    """Distribution of the relative position r = p - c at each state (lesson, problem 5).
+
+    Parameters
+    ----------
+    position_mean : array (T+1, 2)
+        Robot position means mu_p (m).
+    position_cov : array (T+1, 2, 2)
+        Robot position covariances Sigma_p (m^2).
+    obstacle : Obstacle
+
+    Returns
+    -------
+    mean : array (T+1, 2)
+        mu_p - c_hat.
+    cov : array (T+1, 2, 2)
+        Sigma_p + Sigma_c (robot and obstacle independent).
+    """
     return position_mean - obstacle.mean, position_cov + obstacle.cov
 
 

@@ -181,7 +181,26 @@ class RiskReport:
 
 
 def predict(robot: Robot, controls: FloatArray, sensors: Sequence[Sensor]) -> PropagationReport:
-    """Analytic belief at every state and the predicted measurements of every sensor."""
+    """Analytic belief at every state and the predicted measurements of every sensor.
+
+    Parameters
+    ----------
+    robot : Robot
+    controls : array (T, m)
+    sensors : sequence of Sensor
+
+    Returns
+    -------
+    PropagationReport
+        ``times`` (T+1,) in s, the belief at t = 0..T and one Measurement per sensor
+        and landmark.
+
+    Raises
+    ------
+    InvalidInputError
+        If the belief overflows, or a landmark sits on a mean position (``loc``
+        ``("sensors", i, "landmarks")``).
+    """
     belief = propagate(robot.model, robot.uncertainty, controls)
     if not (np.all(np.isfinite(belief.mean)) and np.all(np.isfinite(belief.cov))):
         raise InvalidInputError(
@@ -201,8 +220,15 @@ def predict(robot: Robot, controls: FloatArray, sensors: Sequence[Sensor]) -> Pr
 
 
 def pose_moments(robot: Robot, belief: Belief) -> tuple[FloatArray, FloatArray]:
-    """Belief over the pose the footprint depends on: (T+1, 2) for a circle (heading
-    is irrelevant) or a model without heading, else (T+1, 3) with the heading."""
+    """Gaussian belief over what the footprint depends on.
+
+    Returns
+    -------
+    mean : array (T+1, d)
+    cov : array (T+1, d, d)
+        d = 2, the position, for a circle (heading is irrelevant) or a model without a
+        heading; otherwise d = 3, (x, y, heading).
+    """
     h = robot.model.heading_index
     if isinstance(robot.shape, Circle) or h is None:
         return belief.position_mean, belief.position_cov
@@ -211,7 +237,17 @@ def pose_moments(robot: Robot, belief: Belief) -> tuple[FloatArray, FloatArray]:
 
 
 def poses_of(robot: Robot, states: FloatArray) -> FloatArray:
-    """(x, y, heading) of sampled states (N, T+1, n); heading 0 for models without one."""
+    """Poses of sampled states.
+
+    Parameters
+    ----------
+    states : array (N, T+1, n)
+
+    Returns
+    -------
+    array (N, T+1, 3)
+        (x, y, heading) in m, m, rad; heading 0 for models without one.
+    """
     h = robot.model.heading_index
     heading = states[..., h] if h is not None else np.zeros(states.shape[:-1])
     return np.concatenate([states[..., :2], heading[..., None]], axis=-1)
