@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from occrisk_service.engine import risk
 from occrisk_service.engine.gaussian import sample_normal
 from occrisk_service.engine.motion import PointModel, Unicycle
-from occrisk_service.engine.obstacles import Obstacle, sampled_collisions
+from occrisk_service.engine.obstacles import Obstacle, sampled_collisions, signed_distance
 from occrisk_service.engine.sampling import sample_trajectories
 from occrisk_service.engine.shapes import Circle, Polygon, rectangle
 
@@ -100,10 +102,10 @@ def test_fcl_and_vectorized_pretest_agree_on_every_sample(robot_shape, obstacle_
     slow, all_queries = sampled_collisions(shape, states, obstacle, centres, pretest=False)
     assert all_queries == states.shape[0] * states.shape[1]
     np.testing.assert_array_equal(fast, slow)
-    # The sample is informative: collisions and misses, and some ambiguous pairs that
-    # only FCL could settle (none for circles, where the pre-test is exact).
+    # The sample is informative: collisions and misses, and, between two polygons, some
+    # ambiguous pairs that only FCL could settle (a circle against anything is exact).
     assert 0.05 < fast.mean() < 0.95
-    if robot_shape != "circle" or obstacle_shape != "circle":
+    if "circle" not in (robot_shape, obstacle_shape):
         assert queries > 0
 
 
@@ -212,3 +214,23 @@ def test_trajectory_bounds_bracket_monte_carlo_with_grids_and_label_linearizatio
     methods += [report.grids[0].p_collision.analytic_method, t.upper_bound_method]
     assert all("linearized" in m for m in methods)
     assert "allowance" in t.upper_bound_method
+
+
+@given(
+    st.floats(-1.0, 1.0),
+    st.floats(-1.0, 1.0),
+    st.sampled_from([k for k in SHAPES if k != "circle"]),
+)
+def test_signed_distance_against_dense_boundary_sampling(x, y, name):
+    polygon = SHAPES[name]
+    assert isinstance(polygon, Polygon)
+    v = polygon.vertices
+    t = np.linspace(0.0, 1.0, 2001)[:, None]
+    boundary = np.concatenate(
+        [a + t * (b - a) for a, b in zip(v, np.roll(v, -1, axis=0), strict=True)]
+    )
+    point = np.array([x, y])
+    nearest = np.min(np.linalg.norm(boundary - point, axis=1))
+    inside = np.all(np.einsum("kj,kj->k", point - v, polygon.edge_normals) <= 0)
+    d = float(signed_distance(point, polygon))
+    assert d == pytest.approx(-nearest if inside else nearest, abs=1e-3)

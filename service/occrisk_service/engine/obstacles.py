@@ -73,11 +73,54 @@ class AnalyticCollision:
     lower_bound: FloatArray | None
 
 
-def _sure_hit_distance(robot_shape: Shape, obstacle_shape: Shape) -> float:
-    """Centre distance below which the shapes surely overlap: their inscribed discs do.
-    0 when either shape does not contain its own origin (no such disc)."""
-    a, b = inscribed_radius(robot_shape), inscribed_radius(obstacle_shape)
-    return a + b if a > 0 and b > 0 else 0.0
+def signed_distance(points: FloatArray, shape: Shape) -> FloatArray:
+    """Signed distance (m) from ``points`` (..., 2), in the shape's body frame, to
+    ``shape``: positive outside, negative inside. A disc of radius rho about a point
+    meets the shape exactly when the distance is <= rho."""
+    if isinstance(shape, Circle):
+        return np.linalg.norm(points, axis=-1) - shape.radius
+    v, normals = shape.vertices, shape.edge_normals
+    rel = points[..., None, :] - v  # (..., K, 2)
+    inside_depth = np.max(np.einsum("...kj,kj->...k", rel, normals), axis=-1)
+    # Outside: the nearest point of the boundary lies on some edge v_k -> v_k+1.
+    edges = np.roll(v, -1, axis=0) - v
+    t = np.clip(np.einsum("...kj,kj->...k", rel, edges) / np.sum(edges**2, axis=1), 0.0, 1.0)
+    gap = np.linalg.norm(rel - t[..., None] * edges, axis=-1).min(axis=-1)
+    return np.where(inside_depth <= 0, inside_depth, gap)
+
+
+def _circle_pretest(
+    robot_shape: Shape, robot_poses: FloatArray, obstacle_shape: Shape, centres: FloatArray
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Sure hits and sure misses from each shape's bounding and inscribed circles against
+    the other shape's exact outline (exact when either shape is a circle).
+
+    The robot lies inside its bounding disc about its pose and contains its inscribed
+    disc (when it contains its own origin), whatever its heading; the same holds for the
+    obstacle about its centre. A bounding disc that misses the other shape is a sure
+    miss; an inscribed disc that meets it is a sure hit.
+    """
+    robot_rel = robot_poses[..., :2] - centres[:, None, :]  # obstacle frame = world axes
+    c, s = np.cos(robot_poses[..., 2]), np.sin(robot_poses[..., 2])
+    # The obstacle centre in the robot's body frame: R(-heading) (c - p).
+    obstacle_rel = np.stack(
+        [
+            -c * robot_rel[..., 0] - s * robot_rel[..., 1],
+            s * robot_rel[..., 0] - c * robot_rel[..., 1],
+        ],
+        axis=-1,
+    )
+    d_robot = signed_distance(robot_rel, obstacle_shape)
+    d_obstacle = signed_distance(obstacle_rel, robot_shape)
+    misses = (d_robot > bounding_radius(robot_shape)) | (
+        d_obstacle > bounding_radius(obstacle_shape)
+    )
+    hits = np.zeros_like(misses)
+    for distance, shape in ((d_robot, robot_shape), (d_obstacle, obstacle_shape)):
+        inner = inscribed_radius(shape)
+        if inner > 0:
+            hits |= distance <= inner
+    return hits, misses
 
 
 def relative_position(
@@ -200,12 +243,10 @@ def sampled_collisions(
         How many (sample, step) pairs FCL decided.
     """
     n, steps = robot_poses.shape[:2]
-    distance = np.linalg.norm(robot_poses[..., :2] - centres[:, None, :], axis=-1)
-    outer = bounding_radius(robot_shape) + bounding_radius(obstacle.shape)
-    inner = _sure_hit_distance(robot_shape, obstacle.shape)
     if pretest:
-        hits = distance < inner
-        ambiguous = ~hits & (distance <= outer)
+        hits, misses = _circle_pretest(robot_shape, robot_poses, obstacle.shape, centres)
+        ambiguous = ~(hits ^ misses)  # neither, or (at a rounding tie) both
+        hits &= ~ambiguous
     else:
         hits = np.zeros((n, steps), dtype=bool)
         ambiguous = np.ones((n, steps), dtype=bool)
