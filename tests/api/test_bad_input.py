@@ -255,7 +255,9 @@ def test_fcl_budget_is_checked_before_fcl_runs(request_body, monkeypatch):
         raise AssertionError("FCL ran although the request is over its budget")
 
     monkeypatch.setattr(fcl_adapter, "collide_posed", refuse)
+    # Two polygons: pairs between the circle pre-tests need FCL.
     request_body["obstacles"][0]["shape"] = {"type": "rectangle", "length": 0.6, "width": 0.4}
+    request_body["robot"]["shape"] = {"type": "rectangle", "length": 0.4, "width": 0.3}
     status, body = _post(small_limits_client(max_fcl_queries=10), request_body)
     assert status == 413, body
     assert body["detail"][0]["loc"] == ["body", "max_fcl_queries"]

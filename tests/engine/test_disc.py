@@ -9,8 +9,10 @@ the ORIGINAL coordinates, in polar coordinates centred on the mean,
 where the radial integral is closed-form, and integrates over the angle with
 mpmath's tanh-sinh quadrature from the exact float inputs, carrying 20 digits
 beyond those lost to cancellation (checked: raising that to 31 changes no
-reference by more than 2e-18). The implementation works in principal axes with a
-chord formula and Gauss-Legendre in double precision.
+reference by more than 2e-18) and to the tiny angle under which a disc much
+smaller than |m| is seen from the mean. The implementation works in principal
+axes with a chord formula and Gauss-Legendre in double precision (or, for a disc
+small next to the standard deviations, a series about the disc's centre).
 """
 
 from __future__ import annotations
@@ -77,7 +79,11 @@ def ref_p(mean, cov, radius) -> mp.mpf:
     with mp.workdps(60):
         gap_exact = abs(mp.mpf(rf) ** 2 - mp.mpf(mf[0]) ** 2 - mp.mpf(mf[1]) ** 2)
         lost_gap = max(0, int(mp.ceil(mp.log10(rf * rf / max(gap_exact, mp.mpf(10) ** -40)))))
+    # A disc far smaller than |m| is seen from the mean under an angle ~R / |m|: the
+    # angles base + psi below lose log10(|m| / R) digits.
+    lost_angle = max(0, math.ceil(math.log10(math.hypot(*mf) / rf))) if any(mf) else 0
     dps = DPS + math.ceil(math.log10(lam[1] / max(lam[0], lam[1] * 1e-30))) + lost_gap
+    dps += lost_angle
     with mp.workdps(dps):
         m0, m1, a, b, d, r = (mp.mpf(v) for v in (*mf, af, bf, df, rf))
         det = a * d - b * b
@@ -353,6 +359,125 @@ def test_far_below_underflow_log_is_accurate():
 
 
 # --------------------------------------------------------------------------
+# Discs small next to sigma (R / sigma down to 1e-17)
+# --------------------------------------------------------------------------
+
+
+def _mahalanobis_mean(cov: np.ndarray, deg: float, k: float) -> np.ndarray:
+    """Mean at Mahalanobis distance k from the origin, in direction deg."""
+    u = np.array([math.cos(math.radians(deg)), math.sin(math.radians(deg))])
+    return u * (k / math.sqrt(u @ np.linalg.inv(cov) @ u))
+
+
+_SMALL_SHAPES = {
+    # (covariance, mean), both in units of the smaller standard deviation
+    "iso_centred": (cov_of(1.0, 1.0, 0.0), np.zeros(2)),
+    "aniso_centred": (cov_of(3.0, 1.0, 25.0), np.zeros(2)),
+    "aniso_offset": (cov_of(3.0, 1.0, 25.0), np.array([1.3, -0.7])),
+    "aniso_tail": (cov_of(3.0, 1.0, 25.0), _mahalanobis_mean(cov_of(3.0, 1.0, 25.0), 70.0, 25.0)),
+    "elong_offset": (cov_of(1e3, 1.0, 60.0), _mahalanobis_mean(cov_of(1e3, 1.0, 60.0), 10.0, 3.0)),
+    "elong_tail": (cov_of(1e3, 1.0, 60.0), _mahalanobis_mean(cov_of(1e3, 1.0, 60.0), 100.0, 30.0)),
+}
+_SMALL_RATIOS = [1e-3, 1e-5, 1e-8, 1e-12, 1e-15, 1e-16, 1e-17]  # R / smaller sigma
+SMALL_CASES: dict[str, tuple] = {
+    f"{shape}_R{ratio:.0e}": (mean, cov, ratio)
+    for shape, (cov, mean) in _SMALL_SHAPES.items()
+    for ratio in _SMALL_RATIOS
+}
+# Only the major standard deviation is huge next to R (1e10 R; the minor one is 100 R,
+# so these go through the quadrature, with the mean up to 2e11 R away).
+for _deg, _k in [(30.0, 2.0), (80.0, 5.0), (-40.0, 20.0)]:
+    _t = math.radians(_deg)
+    SMALL_CASES[f"major_only_{_deg:g}"] = (
+        np.array([_k * 1e10 * math.cos(_t), _k * 100.0 * math.sin(_t)]),
+        np.diag([1e20, 1e4]),
+        1.0,
+    )
+
+
+@functools.cache
+def small_reference(name: str) -> mp.mpf:
+    mean, cov, radius = SMALL_CASES[name]
+    return ref_p(mean, cov, radius)
+
+
+@pytest.mark.parametrize("name", list(SMALL_CASES))
+def test_small_disc_against_mpmath(name):
+    mean, cov, radius = SMALL_CASES[name]
+    ref = small_reference(name)
+    assert mp.mpf(10) ** -250 < ref < 1
+    log_p = log_p_disc(mean[None], cov[None], radius)[0]
+    assert rel_err_log(log_p, ref) <= RTOL
+    p = p_disc(mean[None], cov[None], radius)[0]
+    assert abs(p - float(ref)) <= RTOL * float(ref)
+
+
+def test_small_disc_batch_all_in_regime():
+    """A batch in which every entry has R / sigma <= 1e-3 (none left for quadrature)."""
+    names = [n for n in SMALL_CASES if not n.startswith("major_only")]
+    mean = np.array([SMALL_CASES[n][0] for n in names])
+    cov = np.array([SMALL_CASES[n][1] for n in names])
+    radius = np.array([SMALL_CASES[n][2] for n in names])
+    log_p = log_p_disc(mean, cov, radius)
+    for name, lp in zip(names, log_p, strict=True):
+        assert rel_err_log(lp, small_reference(name)) <= RTOL, name
+
+
+def test_small_disc_far_tail_does_not_fail():
+    """Every entry underflows to 0 as a float; the logarithm stays accurate."""
+    mean, cov = np.array([[40.0, 0.0]]), np.array([np.diag([1.0, 2.0])])
+    assert p_disc(mean, cov, 1e-15)[0] == 0.0  # P ~ 1e-378
+    ref = ref_p(mean[0], cov[0], 1e-15)
+    log_p = log_p_disc(mean, cov, 1e-15)[0]
+    with mp.workdps(DPS):
+        assert abs(log_p - float(mp.log(ref))) <= 1e-12 * abs(log_p)
+
+
+def test_small_disc_mixed_batch():
+    """Tiny discs next to regular, zero and rank-one entries: nothing comes back as 0."""
+    cov2 = np.diag([1.0, 2.0])
+    means = [np.array([1.0, 0.0]), np.zeros(2), CASES["elong_inside"][0], np.array([0.5, 0.0])]
+    means += [np.array([0.3, 0.2]), np.array([40.0, 0.0])]
+    covs = [cov2, cov2, CASES["elong_inside"][1], np.zeros((2, 2)), np.outer([1.0, 1.0], [1, 1])]
+    covs += [cov2]
+    radii = [1e-16, 1e-16, 1.0, 1.0, 0.7, 1e-15]
+    batch = log_p_disc(np.array(means), np.array(covs), np.array(radii))
+    single = [
+        log_p_disc(m[None], c[None], r)[0] for m, c, r in zip(means, covs, radii, strict=True)
+    ]
+    assert np.all(np.isfinite(batch))
+    assert np.all(np.abs(np.expm1(batch - np.array(single))) <= 1e-13)
+    for i in (0, 1, 2):
+        assert rel_err_log(batch[i], ref_p(means[i], covs[i], radii[i])) <= RTOL
+    p = p_disc(np.array(means[:2]), np.array(covs[:2]), 1e-16)
+    assert p[0] > 1e-33  # was exactly 0 (true value 2.1e-33, checked above)
+    assert abs(p[1] / (1e-32 / (2.0 * math.sqrt(2.0))) - 1.0) < 1e-9  # pi R^2 N(0; 0, S)
+
+
+def test_small_disc_expansion_agrees_with_quadrature(monkeypatch):
+    """Below the switch (R / sigma 1e-6 .. 1e-3) both methods agree (measured: 3e-13)."""
+    rng = np.random.default_rng(7)
+    n = 300
+    radius = 10 ** rng.uniform(-6.0, -2.7, n)
+    sx = 10 ** rng.uniform(0.0, 2.0, n)
+    sy = np.maximum(sx / 10 ** rng.uniform(0.0, 3.0, n), 1.0)
+    cov = np.array(
+        [cov_of(a, b, d) for a, b, d in zip(sx, sy, rng.uniform(0, 180, n), strict=True)]
+    )
+    mean = np.array(
+        [
+            _mahalanobis_mean(c, d, k)
+            for c, d, k in zip(cov, rng.uniform(0, 360, n), rng.uniform(0, 30, n), strict=True)
+        ]
+    )
+    expansion = log_p_disc(mean, cov, radius)
+    monkeypatch.setattr(disc, "_SMALL_TRACE", 0.0)  # quadrature for everything
+    quadrature = log_p_disc(mean, cov, radius)
+    assert np.all(np.isfinite(expansion))
+    assert np.max(np.abs(np.expm1(expansion - quadrature))) <= 1e-11
+
+
+# --------------------------------------------------------------------------
 # Closed forms and singular covariances
 # --------------------------------------------------------------------------
 
@@ -425,18 +550,25 @@ def gaussians(draw, well_conditioned: bool = False):
     The rigid-motion test needs the latter: rotating the inputs in floating point
     perturbs them by an ulp, which changes P by ~ eps * (R / sigma) * z + eps *
     (sigma_x / sigma_y)^2 * z^2 relative -- far below 1e-9 only in that regime.
+    Both kinds include discs far smaller than sigma (R / sigma from 1e-3 to 1e-18),
+    with the mean within a few standard deviations.
     """
     radius = draw(st.floats(0.1, 10.0))
     if well_conditioned:
-        sy = radius * 10 ** draw(st.floats(-3.0, 1.0))
+        sy = radius * 10 ** draw(st.one_of(st.floats(-3.0, 1.0), st.floats(3.0, 18.0)))
         sx = sy * draw(st.floats(1.0, 30.0))
         dist = draw(st.floats(0.0, 1.0)) * (radius + 7.0 * sy)
     else:
-        kind = draw(st.sampled_from(["full", "full", "full", "rank1", "zero"]))
-        sx = radius * 10 ** draw(st.floats(-6.0, 4.0))
-        sy = {"full": sx / 10 ** draw(st.floats(0.0, 4.0)), "rank1": 0.0, "zero": 0.0}[kind]
-        sx = 0.0 if kind == "zero" else sx
-        dist = draw(st.floats(0.0, 3.0)) * radius
+        kind = draw(st.sampled_from(["full", "full", "full", "rank1", "zero", "small"]))
+        if kind == "small":  # R / sigma_min in [1e-18, 1e-3], mean up to 5 sigma_min out
+            sy = radius * 10 ** draw(st.floats(3.0, 18.0))
+            sx = sy * 10 ** draw(st.floats(0.0, 3.0))
+            dist = draw(st.floats(0.0, 5.0)) * sy
+        else:
+            sx = radius * 10 ** draw(st.floats(-6.0, 4.0))
+            sy = {"full": sx / 10 ** draw(st.floats(0.0, 4.0)), "rank1": 0.0, "zero": 0.0}[kind]
+            sx = 0.0 if kind == "zero" else sx
+            dist = draw(st.floats(0.0, 3.0)) * radius
     cov = cov_of(sx, sy, draw(st.floats(0.0, 180.0)))
     phi = draw(st.floats(0.0, 2 * math.pi))
     return np.array([math.cos(phi), math.sin(phi)]) * dist, cov, radius

@@ -38,6 +38,20 @@ two successive estimates agree to 1e-12; the few entries that do not converge
 are redone with adaptive ``scipy.integrate.quad``. Everything is done in log
 space, so far tails come back as themselves, not as 0.
 
+A disc small next to ``Sigma`` (``R^2 tr(Sigma^-1) <= 2e-6``, i.e. ``R`` below ~1e-3
+of the smaller standard deviation) is not integrated: there the offsets from
+the mean cannot resolve the chord once ``R`` nears ``ulp(m_y)``. Instead, with
+``g = Sigma^-1 m``, ``x = R |g|`` and ``I_n`` the modified Bessel functions,
+
+.. math::
+
+    \\log P = \\log(\\pi R^2) + \\log \\mathcal{N}(0; m, \\Sigma)
+        + \\log\\frac{2 I_1(x)}{x} + \\log(1 + C),
+
+where ``C = -E[r^T Sigma^-1 r] / 2`` over the disc weighted by ``exp(g . r)``, in
+closed form; the neglected terms are below ``(R^2 tr Sigma^-1)^2 / 8 = 5e-13``
+relative (:func:`_log_p_small`).
+
 No difference of nearly equal lengths is formed in plain floating point:
 ``R^2 - |m|^2``, the ends ``R -+ m_y`` of the chord, ``det(Sigma)``, the rotated mean
 and the rotated covariance use error-free (double-double) arithmetic;
@@ -48,8 +62,9 @@ the mean. This matters: with ``s = 1e-6 R`` one ulp of ``R`` moves a 1e-200 tail
 
 Singular covariances are normal input. ``Sigma = 0`` gives the indicator
 ``|m| <= R``; a smaller eigenvalue below ``1e-20`` times the larger one (or
-slightly negative from rounding) is taken as 0 and gives the normal mass of the
-chord along the non-degenerate direction.
+slightly negative from rounding: :func:`gaussian.as_covariances` projects such a
+matrix onto the PSD cone) is taken as 0 and gives the normal mass of the chord
+along the non-degenerate direction.
 """
 
 from __future__ import annotations
@@ -62,7 +77,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import integrate, special
 
+from ._float import dd as _dd
+from ._float import dd_add as _dd_add
+from ._float import dd_mul as _dd_mul
+from ._float import dd_neg as _dd_neg
+from ._float import two_prod as _two_prod
+from ._float import two_sum as _two_sum
 from .errors import InvalidInputError
+from .gaussian import as_covariances
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -70,9 +92,6 @@ IntArray = NDArray[np.intp]
 
 __all__ = ["log_p_disc", "p_disc"]
 
-# Input checks, relative to the scale of the matrix (units are arbitrary).
-_SYM_TOL = 1e-9  # |S01 - S10| <= tol * max(|S00|, |S11|)
-_PSD_TOL = 1e-10  # smaller eigenvalue >= -tol * larger eigenvalue
 # Smaller eigenvalue below this fraction of the larger one: treated as exactly 0.
 _RANK_TOL = 1e-20
 # Lengths are scaled so that R is in [0.5, 1); supported range in those units.
@@ -89,6 +108,9 @@ _GL_NODES = 24
 _PANELS = (2, 4, 8, 16)  # panels per entry, doubled until two estimates agree
 _CONVERGED_RTOL = 1e-12
 _QUAD_EPSREL = 1e-13
+# R^2 tr(Sigma^-1) at most this (R below ~1e-3 of the smaller standard deviation):
+# the small-disc expansion, relative error below this squared / 8 = 5e-13.
+_SMALL_TRACE = 2e-6
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(_GL_NODES)
 _GL8_X, _GL8_W = np.polynomial.legendre.leggauss(8)
@@ -96,7 +118,6 @@ _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
 _GOLD = 0.5 * (math.sqrt(5.0) - 1.0)
 _EPS = float(np.finfo(float).eps)
-_SPLITTER = 134217729.0  # 2**27 + 1, Veltkamp splitting constant
 
 
 # --------------------------------------------------------------------------
@@ -118,7 +139,9 @@ def p_disc(mean: ArrayLike, cov: ArrayLike, radius: ArrayLike) -> FloatArray:
         Mean of the relative position (m).
     cov : array_like, shape (N, 2, 2)
         Covariance of the relative position (m^2), symmetric positive
-        semi-definite. Singular matrices (zero, rank one) are valid.
+        semi-definite as judged by :func:`gaussian.as_covariances` (rounding-level
+        negative eigenvalues are clipped). Singular matrices (zero, rank one) are
+        valid.
     radius : float or array_like, shape (N,)
         Disc radius (m), finite and > 0.
 
@@ -206,54 +229,7 @@ def _validate(
         raise InvalidInputError("cov must be finite", ("cov",))
     if not np.all(np.isfinite(r) & (r > 0)):
         raise InvalidInputError("radius must be finite and > 0", ("radius",))
-    scale = np.maximum(np.abs(s[:, 0, 0]), np.abs(s[:, 1, 1]))
-    if np.any(np.abs(s[:, 0, 1] - s[:, 1, 0]) > _SYM_TOL * scale):
-        raise InvalidInputError("cov must be symmetric", ("cov",))
-    return m, s, r
-
-
-# --------------------------------------------------------------------------
-# Error-free transformations (double-double arithmetic), elementwise
-# --------------------------------------------------------------------------
-
-_DD = tuple[FloatArray, FloatArray]
-
-
-def _two_sum(a: FloatArray, b: FloatArray) -> _DD:
-    """``a + b = s + e`` exactly (Knuth)."""
-    s = a + b
-    bb = s - a
-    return s, (a - (s - bb)) + (b - bb)
-
-
-def _two_prod(a: FloatArray, b: FloatArray) -> _DD:
-    """``a * b = p + e`` exactly (Dekker; numpy never fuses multiply-adds)."""
-    p = a * b
-    t = _SPLITTER * a
-    ah = t - (t - a)
-    al = a - ah
-    t = _SPLITTER * b
-    bh = t - (t - b)
-    bl = b - bh
-    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
-
-
-def _dd_add(x: _DD, y: _DD) -> _DD:
-    s, e = _two_sum(x[0], y[0])
-    return _two_sum(s, e + (x[1] + y[1]))
-
-
-def _dd_mul(x: _DD, y: _DD) -> _DD:
-    p, e = _two_prod(x[0], y[0])
-    return _two_sum(p, e + (x[0] * y[1] + x[1] * y[0]))
-
-
-def _dd_neg(x: _DD) -> _DD:
-    return -x[0], -x[1]
-
-
-def _dd(x: FloatArray) -> _DD:
-    return x, np.zeros_like(x)
+    return m, as_covariances(s, 2, "cov"), r
 
 
 # --------------------------------------------------------------------------
@@ -432,12 +408,6 @@ def _log_p(mean: FloatArray, cov: FloatArray, radius: FloatArray) -> FloatArray:
     lam1 = 0.5 * (an + dn) + np.hypot(0.5 * (an - dn), bn)
     dt = _dd_add(_two_prod(an, dn), _dd_neg(_two_prod(bn, bn)))
     det = dt[0] + dt[1]
-    bad = ~zero & ((det < -_PSD_TOL * lam1 * lam1) | (np.minimum(an, dn) < -_PSD_TOL * lam1))
-    if np.any(bad):
-        raise InvalidInputError(
-            f"cov must be positive semi-definite (entry {int(np.flatnonzero(bad)[0])})",
-            ("cov",),
-        )
     rank1 = ~zero & (det <= _RANK_TOL * lam1 * lam1)
     full = ~zero & ~rank1
 
@@ -507,14 +477,58 @@ def _log_p(mean: FloatArray, cov: FloatArray, radius: FloatArray) -> FloatArray:
         s_x = np.sqrt(np.ldexp(lam1[i], ec))
         # One-dimensional bounds: P <= P(|y| <= R) and P <= P(|x| <= R).
         far = ((m_y - r[i]) > _SCREEN_Z * frame.s_y) | ((np.abs(m_x) - r[i]) > _SCREEN_Z * s_x)
-        idx = np.flatnonzero(~far)
+        # A disc small next to Sigma: the expansion, exact to 1e-12 and free of the
+        # chord ends, which an offset d from the mean cannot resolve once ulp(m_y)
+        # approaches R.
+        r2_tr = (frame.radius / frame.sigma) ** 2 * frame.q + (frame.radius / frame.s_y) ** 2
+        small = r2_tr <= _SMALL_TRACE  # R^2 tr(Sigma^-1)
         res = np.full(frame.s_y.shape, -np.inf)
-        if idx.size:
-            with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+            idx = np.flatnonzero(~far & small)
+            if idx.size:
+                res[idx] = _log_p_small(frame.take(idx))
+            idx = np.flatnonzero(~far & ~small)
+            if idx.size:
                 res[idx] = _integrate(frame.take(idx))
         out[i] = res
     # A probability cannot exceed 1; rounding in l_max + log(integral) could.
     return np.minimum(out, 0.0)
+
+
+def _log_p_small(f: _Frame) -> FloatArray:
+    """log P for rank-2 entries with a disc small next to Sigma (``R^2 tr Sigma^-1 <= 2e-6``).
+
+    With ``g = Sigma^-1 m`` and ``H = Sigma^-1``, ``N(r; m, Sigma) = N(0; m, Sigma)
+    exp(g.r - r^T H r / 2)``; with ``r = R u``, ``u`` uniform on the unit disc,
+
+        P = pi R^2 N(0; m, Sigma) E[exp(x u_1 - q(u))],   x = R |g|,  q = R^2 u^T H u / 2
+
+    in a frame with ``u_1`` along ``g``. ``E[exp(x u_1)] = 2 I_1(x) / x`` and, under
+    the measure tilted by ``exp(x u_1)``, ``E[u_1^2] = 1 - 3 t`` and ``E[u_2^2] = t``
+    with ``t = I_2(x) / (x I_1(x))``. Since ``0 <= q <= R^2 tr(H) / 2``,
+    ``exp(-q) = 1 - q + O(q^2 / 2)`` leaves a relative error below
+    ``(R^2 tr H)^2 / 8 = 5e-13``. Everything is computed from the principal frame
+    (``y ~ N(m_y, s_y^2)``, ``x | y ~ N(m_x + k (y - m_y), sigma^2)``), where
+    ``u^T H u = ((u_x - k u_y) / sigma)^2 + (u_y / s_y)^2``.
+    """
+    r, s_y, sigma, k = f.radius, f.s_y, f.sigma, f.k
+    w = (f.m_x - k * f.m_y) / sigma  # Mahalanobis coordinates of the mean
+    v = f.m_y / s_y
+    gx, gy = r * w / sigma, r * (v / s_y - k * w / sigma)  # R Sigma^-1 m
+    x = np.hypot(gx, gy)
+    pos = x > 0.0
+    ux = np.where(pos, gx / np.where(pos, x, 1.0), 1.0)
+    uy = np.where(pos, gy / np.where(pos, x, 1.0), 0.0)
+    h_g = (r * (ux - k * uy) / sigma) ** 2 + (r * uy / s_y) ** 2  # R^2 u^T H u along g
+    h_tr = (r / sigma) ** 2 * f.q + (r / s_y) ** 2  # R^2 tr H
+    tiny = x < 1e-4  # series: errors O(x^6)
+    xs = np.where(tiny, 1.0, x)
+    t = np.where(tiny, 0.25 - x * x / 96.0, special.ive(2, xs) / (xs * special.ive(1, xs)))
+    log_a = np.where(tiny, x * x / 8.0 - x**4 / 384.0, np.log(2.0 * special.ive(1, xs) / xs) + xs)
+    corr = -0.5 * (h_g * (1.0 - 3.0 * t) + (h_tr - h_g) * t)
+    # log(pi R^2) + log N(0; m, Sigma), N(0) = exp(-(v^2 + w^2) / 2) / (2 pi s_y sigma).
+    log_n = 2.0 * np.log(r) - math.log(2.0) - np.log(s_y) - np.log(sigma) - 0.5 * (v * v + w * w)
+    return log_n + log_a + np.log1p(corr)
 
 
 def _integrate(f: _Frame) -> FloatArray:
@@ -586,6 +600,8 @@ def _integrate(f: _Frame) -> FloatArray:
     integral = np.full(m, np.nan)
     integral[dead] = 0.0
     todo = np.flatnonzero(~dead)
+    if todo.size == 0:  # everything underflowed: no quadrature left to do
+        return np.full(m, -np.inf)
     prev = _gl(f.take(todo), interior[todo], l_max[todo], lo_v[todo], mid_v[todo], hi_v[todo], 2)
     for panels in _PANELS[1:]:
         if todo.size == 0:

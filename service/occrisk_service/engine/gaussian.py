@@ -1,10 +1,16 @@
-"""Validation and factorisation of Gaussian parameters (means and covariances)."""
+"""Validation and factorisation of Gaussian parameters (means and covariances).
+
+:func:`as_covariances` is the one covariance check of the engine: the HTTP layer
+(through :func:`as_covariance`), :mod:`disc`, :mod:`region` and :mod:`grid` all use
+it, so a matrix accepted anywhere is accepted everywhere.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._float import det2
 from .errors import InvalidInputError
 
 FloatArray = NDArray[np.float64]
@@ -16,7 +22,27 @@ PSD_RTOL = 1e-9
 
 
 def as_vector(value: ArrayLike, size: int, name: str) -> FloatArray:
-    """``value`` as a finite float vector of length ``size``; InvalidInputError otherwise."""
+    """Validate a finite float vector of a given length.
+
+    Parameters
+    ----------
+    value : array_like, shape (size,)
+        The vector (any units).
+    size : int
+        Required length.
+    name : str
+        Argument name, used as the ``loc`` of the error.
+
+    Returns
+    -------
+    ndarray, shape (size,)
+        ``value`` as float64.
+
+    Raises
+    ------
+    InvalidInputError
+        If the shape is not ``(size,)`` or an entry is not finite.
+    """
     v = np.asarray(value, dtype=float)
     if v.shape != (size,):
         raise InvalidInputError(f"must have shape ({size},), got {v.shape}", (name,))
@@ -26,41 +52,169 @@ def as_vector(value: ArrayLike, size: int, name: str) -> FloatArray:
 
 
 def as_covariance(value: ArrayLike, size: int, name: str) -> FloatArray:
-    """``value`` as a symmetric positive semi-definite ``size`` x ``size`` matrix.
+    """Validate one covariance matrix; :func:`as_covariances` for a single matrix.
 
-    Tolerances are relative to the matrix's own scale, so covariances with entries
-    of 1e8 and of 1e-8 are judged alike: asymmetry up to ``SYMMETRY_RTOL`` times the
-    largest |entry| is symmetrised away, and eigenvalues down to ``-PSD_RTOL`` times
-    the largest eigenvalue are accepted as rounding of a singular matrix.
+    Parameters
+    ----------
+    value : array_like, shape (size, size)
+        The matrix (units of the variables squared).
+    size : int
+        Required dimension.
+    name : str
+        Argument name, used as the ``loc`` of the error.
+
+    Returns
+    -------
+    ndarray, shape (size, size)
+        The matrix, symmetrised and projected onto the PSD cone (see
+        :func:`as_covariances`).
+
+    Raises
+    ------
+    InvalidInputError
+        If the shape is wrong, an entry is not finite, or the matrix is not
+        symmetric positive semi-definite within the tolerances.
     """
     c = np.asarray(value, dtype=float)
     if c.shape != (size, size):
         raise InvalidInputError(f"must have shape ({size}, {size}), got {c.shape}", (name,))
+    return as_covariances(c[None], size, name)[0]
+
+
+def as_covariances(value: ArrayLike, size: int, name: str) -> FloatArray:
+    """Validate a batch of covariance matrices, with scale-relative tolerances.
+
+    Each matrix is judged on its own scale, so covariances with entries of 1e8 and
+    of 1e-8 are judged alike: asymmetry up to ``SYMMETRY_RTOL`` times its largest
+    |entry| is symmetrised away, and eigenvalues down to ``-PSD_RTOL`` times its
+    largest eigenvalue are accepted as rounding of a singular matrix. Such a
+    matrix is projected onto the PSD cone (negative eigenvalues set to 0), so the
+    result is PSD up to rounding and is accepted again (a 2 x 2 one unchanged).
+    A matrix with no negative eigenvalue comes back bit for bit (asymmetric pairs
+    are averaged). For 2 x 2 matrices that is decided exactly (determinant in
+    double-double; the smaller eigenvalue is ``det / lambda_max``, accurate
+    however ill-conditioned the matrix); for larger ones by
+    ``numpy.linalg.eigvalsh``.
+
+    Parameters
+    ----------
+    value : array_like, shape (N, size, size)
+        The matrices (units of the variables squared).
+    size : int
+        Required dimension of each matrix.
+    name : str
+        Argument name, used as the ``loc`` of the error.
+
+    Returns
+    -------
+    ndarray, shape (N, size, size)
+        Symmetric positive semi-definite matrices (float64, a new array).
+
+    Raises
+    ------
+    InvalidInputError
+        If the shape is wrong, an entry is not finite, or a matrix is not
+        symmetric positive semi-definite within the tolerances. The message names
+        the offending entry of the batch when ``N > 1``.
+    """
+    c = np.asarray(value, dtype=float)
+    if c.ndim != 3 or c.shape[1:] != (size, size):
+        raise InvalidInputError(f"must have shape (N, {size}, {size}), got {c.shape}", (name,))
     if not np.all(np.isfinite(c)):
         raise InvalidInputError("must contain only finite numbers", (name,))
-    scale = float(np.max(np.abs(c))) if c.size else 0.0
-    if scale == 0.0:
-        return np.zeros((size, size))
-    if np.max(np.abs(c - c.T)) > SYMMETRY_RTOL * scale:
+    n = c.shape[0]
+    if n == 0 or size == 0:
+        return c.copy()
+    scale = np.abs(c).max(axis=(1, 2))
+    live = scale > 0.0
+    # Judge each matrix normalised by a power of two (exact): no overflow, and no
+    # underflow that matters (entries 1e-308 below the largest are negligible).
+    e = np.frexp(np.where(live, scale, 1.0))[1]
+    s = np.ldexp(c, -e[:, None, None])
+    st = s.transpose(0, 2, 1)
+    asym = np.abs(s - st).max(axis=(1, 2))
+    bad = np.flatnonzero(asym > SYMMETRY_RTOL * np.abs(s).max(axis=(1, 2)))
+    if bad.size:
         raise InvalidInputError(
-            f"must be symmetric (|C - C^T| <= {SYMMETRY_RTOL:g} * max|C|)", (name,)
-        )
-    c = 0.5 * (c + c.T)
-    eig = np.linalg.eigvalsh(c)
-    if eig[0] < -PSD_RTOL * max(eig[-1], 0.0) or eig[-1] <= 0:
-        raise InvalidInputError(
-            f"must be positive semi-definite (smallest eigenvalue {eig[0]:.3g}, largest "
-            f"{eig[-1]:.3g}; allowed down to -{PSD_RTOL:g} * largest)",
+            f"must be symmetric ({_entry(bad[0], n)}|C - C^T| <= {SYMMETRY_RTOL:g} * max|C|)",
             (name,),
         )
-    return c
+    # Only asymmetric pairs are averaged: the other entries stay bit for bit.
+    out = np.where(c == c.transpose(0, 2, 1), c, 0.5 * c + 0.5 * c.transpose(0, 2, 1))
+    s = np.ldexp(out, -e[:, None, None])
+    if size == 2:
+        a, b, d = s[:, 0, 0], s[:, 0, 1], s[:, 1, 1]
+        lam_max = 0.5 * (a + d) + np.hypot(0.5 * (a - d), b)
+        det = det2(a, b, d)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam_min = np.where(lam_max > 0.0, det / lam_max, np.minimum(a, d))
+        # PSD in exact arithmetic (of the float entries) iff det >= 0 and a, d >= 0.
+        project = det < 0.0
+    else:
+        eig = np.linalg.eigvalsh(s)
+        lam_min, lam_max = eig[:, 0], eig[:, -1]
+        project = lam_min < 0.0
+    # A negative diagonal entry is never PSD (judged unscaled: scaling can underflow it).
+    project |= np.diagonal(out, axis1=1, axis2=2).min(axis=1) < 0.0
+    bad = np.flatnonzero(live & ((lam_min < -PSD_RTOL * np.maximum(lam_max, 0.0)) | (lam_max <= 0)))
+    if bad.size:
+        i = bad[0]
+        lo, hi = np.ldexp(lam_min[i], e[i]), np.ldexp(lam_max[i], e[i])
+        raise InvalidInputError(
+            f"must be positive semi-definite ({_entry(i, n)}smallest eigenvalue {lo:.3g}, "
+            f"largest {hi:.3g}; allowed down to -{PSD_RTOL:g} * largest)",
+            (name,),
+        )
+    fix = np.flatnonzero(project & live)
+    if fix.size:  # project onto the PSD cone: clip the (tiny) negative eigenvalues
+        w, v = np.linalg.eigh(s[fix])
+        p = np.einsum("nik,nk,njk->nij", v, np.clip(w, 0.0, None), v)
+        p = 0.5 * p + 0.5 * p.transpose(0, 2, 1)
+        if size == 2:
+            p = _exactly_psd_2x2(p)
+        out[fix] = np.ldexp(p, e[fix, None, None])
+    return out
+
+
+def _exactly_psd_2x2(p: FloatArray) -> FloatArray:
+    """``p`` (M, 2, 2), PSD up to rounding, with ``|p01|`` shrunk by ulps until ``det >= 0``.
+
+    Makes the projection idempotent: the result is PSD as the floats stand, so it
+    passes :func:`as_covariances` unchanged.
+    """
+    a, d = np.maximum(p[:, 0, 0], 0.0), np.maximum(p[:, 1, 1], 0.0)
+    b = np.copysign(np.minimum(np.abs(p[:, 0, 1]), np.sqrt(a) * np.sqrt(d)), p[:, 0, 1])
+    for _ in range(8):  # sqrt(a) sqrt(d) is within ~2 ulps of sqrt(a d)
+        short = det2(a, b, d) < 0.0
+        if not np.any(short):
+            break
+        b = np.where(short, np.nextafter(b, 0.0), b)
+    out = np.empty_like(p)
+    out[:, 0, 0], out[:, 1, 1], out[:, 0, 1], out[:, 1, 0] = a, d, b, b
+    return out
+
+
+def _entry(i: int, n: int) -> str:
+    """Where in a batch of ``n`` the error is, as a message prefix ("" for one matrix)."""
+    return f"entry {i}: " if n > 1 else ""
 
 
 def covariance_factor(cov: FloatArray) -> FloatArray:
-    """A factor L with L L^T = cov for symmetric PSD ``cov`` (..., n, n), singular allowed.
+    """A factor ``L`` with ``L L^T = cov``, singular ``cov`` allowed.
 
     Uses the eigen-decomposition (Cholesky fails on singular matrices); negative
     rounding eigenvalues are clipped to zero.
+
+    Parameters
+    ----------
+    cov : ndarray, shape (..., n, n)
+        Symmetric positive semi-definite matrices (units of the variables squared).
+
+    Returns
+    -------
+    ndarray, shape (..., n, n)
+        ``L = V diag(sqrt(max(w, 0)))`` from ``cov = V diag(w) V^T`` (units of the
+        variables).
     """
     eig, vec = np.linalg.eigh(cov)
     return vec * np.sqrt(np.clip(eig, 0.0, None))[..., None, :]
@@ -69,6 +223,24 @@ def covariance_factor(cov: FloatArray) -> FloatArray:
 def sample_normal(
     mean: FloatArray, cov: FloatArray, size: int, rng: np.random.Generator
 ) -> FloatArray:
-    """``size`` draws (size, n) from N(mean, cov); a singular ``cov`` is fine."""
+    """Draw samples from a multivariate normal distribution; a singular ``cov`` is fine.
+
+    Parameters
+    ----------
+    mean : ndarray, shape (n,)
+        Mean.
+    cov : ndarray, shape (n, n)
+        Symmetric positive semi-definite covariance (units of ``mean`` squared).
+    size : int
+        Number of draws.
+    rng : numpy.random.Generator
+        Source of randomness (``size * n`` standard normals, drawn row by row).
+
+    Returns
+    -------
+    ndarray, shape (size, n)
+        ``mean + z L^T`` with ``z`` standard normal and ``L`` from
+        :func:`covariance_factor` (same units as ``mean``).
+    """
     z = rng.standard_normal((size, mean.shape[0]))
     return mean + z @ covariance_factor(cov).T

@@ -58,7 +58,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.stats import norm, qmc
 
 from .errors import InvalidInputError
-from .gaussian import PSD_RTOL, SYMMETRY_RTOL
+from .gaussian import as_covariances
 from .shapes import Circle, Polygon, Shape, posed_vertices
 
 FloatArray = NDArray[np.float64]
@@ -302,7 +302,27 @@ def _footprint(shape: Shape, h: float) -> _Footprint:
 
 
 def candidate_count(grid: OccupancyGrid, shape: Shape) -> int:
-    """Number K of candidate cells per pose (``m * m``, fixed per footprint and grid)."""
+    """Number of candidate cells examined per pose, fixed per footprint and grid.
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+        The grid (only its resolution ``h``, m per cell, matters).
+    shape : Shape
+        The footprint.
+
+    Returns
+    -------
+    int
+        ``K = m * m``, with ``m = floor(D / h) + 2`` cells the side of a square
+        window that holds the footprint at any pose and ``D`` the footprint's
+        diameter (m); the row length of :func:`overlapped_cells`.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``shape`` is not a :class:`Circle` or a :class:`Polygon`.
+    """
     return _footprint(shape, grid.resolution).m ** 2
 
 
@@ -519,8 +539,9 @@ def p_collision_gaussian(
     mean : array (T, d)
         Mean pose per step, d = 2 (x, y) or d = 3 (x, y, heading) (m, m, rad).
     cov : array (T, d, d)
-        Symmetric positive semi-definite covariances (m^2, m*rad, rad^2). Singular
-        (including zero) covariances are valid.
+        Symmetric positive semi-definite covariances (m^2, m*rad, rad^2), as judged
+        by :func:`gaussian.as_covariances`. Singular (including zero) covariances
+        are valid.
     n_points : int
         Number of Sobol points, a power of two (default 4096).
     heading : array (T,), optional
@@ -558,12 +579,7 @@ def p_collision_gaussian(
             f"cov must be a finite array of shape (T, d, d) = ({t}, {d}, {d}), got {sigma.shape}",
             ("cov",),
         )
-    scale = np.maximum(np.abs(sigma).max(axis=(1, 2)), np.finfo(float).tiny)
-    if np.any(np.abs(sigma - sigma.transpose(0, 2, 1)).max(axis=(1, 2)) > SYMMETRY_RTOL * scale):
-        raise InvalidInputError("cov must be symmetric", ("cov",))
-    sigma = 0.5 * (sigma + sigma.transpose(0, 2, 1))
-    if t and np.any(np.linalg.eigvalsh(sigma)[:, 0] < -PSD_RTOL * scale):
-        raise InvalidInputError("cov must be positive semi-definite", ("cov",))
+    sigma = as_covariances(sigma, d, "cov")
     if isinstance(n_points, bool) or not isinstance(n_points, int | np.integer):
         raise InvalidInputError("n_points must be an integer power of two", ("n_points",))
     n = int(n_points)

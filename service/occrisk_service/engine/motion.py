@@ -80,13 +80,44 @@ class MotionModel:
         return np.zeros(0)
 
     def step(self, state: FloatArray, control: FloatArray, parameters: FloatArray) -> FloatArray:
-        """States one step ahead, (N, n)."""
+        """Advance a batch of states by one time step, ``x' = f(x, u, theta)``.
+
+        Parameters
+        ----------
+        state : ndarray, shape (N, n)
+            States x_t (units of :attr:`state_names`; headings in rad).
+        control : ndarray, shape (N, m)
+            Controls u_t.
+        parameters : ndarray, shape (N, p)
+            Model parameters theta, one row per state.
+
+        Returns
+        -------
+        ndarray, shape (N, n)
+            States x_{t+1}.
+        """
         raise NotImplementedError
 
     def jacobians(
         self, state: FloatArray, control: FloatArray, parameters: FloatArray
     ) -> Jacobians:
-        """Jacobians of :meth:`step` at the given points."""
+        """Jacobians of :meth:`step` at a batch of points.
+
+        Parameters
+        ----------
+        state : ndarray, shape (N, n)
+            States x_t.
+        control : ndarray, shape (N, m)
+            Controls u_t.
+        parameters : ndarray, shape (N, p)
+            Model parameters theta.
+
+        Returns
+        -------
+        Jacobians
+            ``state`` A = df/dx (N, n, n), ``control`` B = df/du (N, n, m) and
+            ``parameters`` P = df/dtheta (N, n, p), at each point.
+        """
         raise NotImplementedError
 
 

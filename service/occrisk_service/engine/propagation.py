@@ -83,9 +83,29 @@ class Belief:
 
 
 def propagate(model: MotionModel, uncertainty: Uncertainty, controls: FloatArray) -> Belief:
-    """Propagate the belief through ``controls`` (T, m); returns T+1 states.
+    """Propagate a Gaussian belief through a control sequence (first order).
 
-    See the module docstring for the recursion.
+    See the module docstring for the recursion; exact for linear models.
+
+    Parameters
+    ----------
+    model : MotionModel
+        Motion model with ``n`` states, ``m`` controls and ``p`` parameters.
+    uncertainty : Uncertainty
+        Initial belief, noises and parameter distribution (validated).
+    controls : ndarray, shape (T, m)
+        Commanded control per step (units of the model's controls).
+
+    Returns
+    -------
+    Belief
+        Mean (T+1, n), covariance (T+1, n, n) and state-parameter
+        cross-covariance (T+1, n, p) at steps 0..T; ``exact`` is ``model.linear``.
+
+    Raises
+    ------
+    ValueError
+        If ``controls`` does not have shape (T, m).
     """
     u_all = np.asarray(controls, dtype=float)
     if u_all.ndim != 2 or u_all.shape[1] != model.n_control:

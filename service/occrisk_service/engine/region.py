@@ -69,16 +69,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
+from ._float import det2 as _det
 from .errors import InvalidInputError
+from .gaussian import as_covariances
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 
 __all__ = ["minkowski_sum", "p_convex_polygon", "p_rounded_polygon_bounds"]
 
-# Input checks (scale-relative: lengths have arbitrary units).
-_SYM_TOL = 1e-9  # |S01 - S10| <= tol * max(|S00|, |S11|)
-_PSD_TOL = 1e-10  # det >= -tol * lam1^2 and diagonal >= -tol * lam1
+# Polygon checks (scale-relative: lengths have arbitrary units).
 _DENT_TOL = 1e-12  # a vertex may lie this far (x polygon size) outside its neighbours' chord
 _AREA_TOL = 1e-12  # area <= tol * size^2 is degenerate
 # Smaller eigenvalue below this fraction of the larger one: rank one (as in disc.py).
@@ -103,7 +103,6 @@ _GL_MAX_NODES = 20
 _CHUNK_NODES = 1 << 18  # quadrature nodes per chunk of states (bounds memory)
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
-_SPLITTER = 134217729.0  # 2**27 + 1, Veltkamp splitting constant
 _EPS = float(np.finfo(float).eps)
 
 
@@ -157,8 +156,9 @@ def p_convex_polygon(mean: ArrayLike, cov: ArrayLike, vertices: ArrayLike) -> Fl
     mean : array_like, shape (N, 2)
         Means of the relative position (m).
     cov : array_like, shape (N, 2, 2)
-        Covariances (m^2), symmetric positive semi-definite; singular matrices
-        (zero, rank one) are valid.
+        Covariances (m^2), symmetric positive semi-definite as judged by
+        :func:`gaussian.as_covariances` (rounding-level negative eigenvalues are
+        clipped); singular matrices (zero, rank one) are valid.
     vertices : array_like, shape (K, 2)
         Vertices of ``Q`` (m), convex, counter-clockwise (clockwise is accepted and
         reversed); the same polygon for all ``N`` states. Collinear vertices are
@@ -329,10 +329,7 @@ def _validate_gaussian(mean: ArrayLike, cov: ArrayLike) -> tuple[FloatArray, Flo
         raise InvalidInputError("mean must be finite", ("mean",))
     if not np.all(np.isfinite(s)):
         raise InvalidInputError("cov must be finite", ("cov",))
-    scale = np.maximum(np.abs(s[:, 0, 0]), np.abs(s[:, 1, 1]))
-    if np.any(np.abs(s[:, 0, 1] - s[:, 1, 0]) > _SYM_TOL * scale):
-        raise InvalidInputError("cov must be symmetric", ("cov",))
-    return m, s
+    return m, as_covariances(s, 2, "cov")
 
 
 def _as_polygon(vertices: ArrayLike, name: str) -> FloatArray:
@@ -426,32 +423,6 @@ def _minkowski(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 # --------------------------------------------------------------------------
-# Error-free product (double-double), for the determinant
-# --------------------------------------------------------------------------
-
-
-def _split(a: FloatArray) -> tuple[FloatArray, FloatArray]:
-    t = _SPLITTER * a
-    hi = t - (t - a)
-    return hi, a - hi
-
-
-def _two_prod(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """``a * b = p + e`` exactly (Dekker; numpy does not fuse multiply-adds)."""
-    p = a * b
-    ah, al = _split(a)
-    bh, bl = _split(b)
-    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
-
-
-def _det(a: FloatArray, b: FloatArray, d: FloatArray) -> FloatArray:
-    """``a d - b^2`` correctly rounded up to ~1 ulp, even when it nearly cancels."""
-    p, pe = _two_prod(a, d)
-    q, qe = _two_prod(b, b)
-    return (p - q) + (pe - qe)  # p - q is exact when it cancels (Sterbenz)
-
-
-# --------------------------------------------------------------------------
 # Core
 # --------------------------------------------------------------------------
 
@@ -492,13 +463,7 @@ def _p_polygon(mean: FloatArray, cov: FloatArray, vertices: FloatArray) -> Float
     b = 0.5 * (np.ldexp(cov[:, 0, 1], -2 * e) + np.ldexp(cov[:, 1, 0], -2 * e))
 
     lam1 = 0.5 * (a + d) + np.hypot(0.5 * (a - d), b)
-    det = _det(a, b, d)
-    bad = (det < -_PSD_TOL * lam1 * lam1) | (np.minimum(a, d) < -_PSD_TOL * lam1)
-    if np.any(bad):
-        raise InvalidInputError(
-            f"cov must be positive semi-definite (entry {int(np.flatnonzero(bad)[0])})",
-            ("cov",),
-        )
+    det = _det(a, b, d)  # >= 0 up to rounding: as_covariances projected onto PSD
     zero = lam1 <= _ZERO_SIGMA**2
     with np.errstate(divide="ignore", invalid="ignore"):
         lam2 = np.where(zero, 0.0, np.maximum(det, 0.0) / lam1)

@@ -74,7 +74,21 @@ def sample_trajectories(
 
 
 def sample_moments(states: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Sample mean (T+1, n) and unbiased covariance (T+1, n, n) of states (N, T+1, n)."""
+    """Sample mean and unbiased sample covariance of trajectories, per step.
+
+    Parameters
+    ----------
+    states : ndarray, shape (N, T+1, n)
+        Sampled states, sample axis first (as from :func:`sample_trajectories`).
+
+    Returns
+    -------
+    mean : ndarray, shape (T+1, n)
+        Sample mean per step (state units).
+    cov : ndarray, shape (T+1, n, n)
+        Sample covariance per step, divided by ``N - 1`` (by 1 when ``N = 1``)
+        (state units squared).
+    """
     mean = states.mean(axis=0)
     centred = states - mean
     ddof = max(states.shape[0] - 1, 1)

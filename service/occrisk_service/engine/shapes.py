@@ -69,9 +69,26 @@ Shape = Circle | Polygon
 
 
 def rectangle(length: float, width: float, yaw: float = 0.0) -> Polygon:
-    """Rectangle of ``length`` along the body x axis and ``width`` along y, centred.
+    """Rectangle centred on the body origin, as a :class:`Polygon`.
 
-    ``yaw`` (rad) rotates it within its body frame (used for obstacles with fixed yaw).
+    Parameters
+    ----------
+    length : float
+        Side along the body x axis before rotation (m), finite and > 0.
+    width : float
+        Side along the body y axis before rotation (m), finite and > 0.
+    yaw : float, optional
+        Rotation within the body frame (rad), e.g. an obstacle's fixed yaw.
+
+    Returns
+    -------
+    Polygon
+        The four corners, counter-clockwise, shape (4, 2) (m).
+
+    Raises
+    ------
+    InvalidInputError
+        If ``length`` or ``width`` is not a finite number > 0.
     """
     if not (np.isfinite(length) and length > 0 and np.isfinite(width) and width > 0):
         raise InvalidInputError("length and width must be finite numbers > 0", ("size",))
@@ -81,20 +98,54 @@ def rectangle(length: float, width: float, yaw: float = 0.0) -> Polygon:
 
 
 def rotation(angle: float) -> FloatArray:
-    """2 x 2 rotation matrix of ``angle`` (rad)."""
+    """Planar rotation matrix.
+
+    Parameters
+    ----------
+    angle : float
+        Counter-clockwise rotation angle (rad).
+
+    Returns
+    -------
+    ndarray, shape (2, 2)
+        ``[[cos, -sin], [sin, cos]]``; ``rotation(a) @ v`` rotates column vectors.
+    """
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s], [s, c]])
 
 
 def bounding_radius(shape: Shape) -> float:
-    """Radius of the smallest origin-centred disc containing ``shape`` (m)."""
+    """Radius of the smallest origin-centred disc containing a shape.
+
+    Parameters
+    ----------
+    shape : Circle or Polygon
+        Shape in its body frame.
+
+    Returns
+    -------
+    float
+        The circle's radius, or the largest vertex distance from the body origin (m).
+    """
     if isinstance(shape, Circle):
         return shape.radius
     return float(np.max(np.linalg.norm(shape.vertices, axis=1)))
 
 
 def inscribed_radius(shape: Shape) -> float:
-    """Radius of the largest origin-centred disc inside ``shape`` (0 if origin outside)."""
+    """Radius of the largest origin-centred disc inside a shape.
+
+    Parameters
+    ----------
+    shape : Circle or Polygon
+        Shape in its body frame.
+
+    Returns
+    -------
+    float
+        The circle's radius, or the smallest distance from the body origin to an
+        edge line of the polygon (m); 0 if the origin is not inside the polygon.
+    """
     if isinstance(shape, Circle):
         return shape.radius
     # Distance from the origin to each edge line, signed positive inside.
