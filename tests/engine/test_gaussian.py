@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from occrisk_service.engine.disc import p_disc
@@ -163,6 +163,8 @@ def test_batch_validation():
     st.floats(-1.2e-9, 1e-6),
     st.floats(0.0, 180.0),
 )
+# Found by hypothesis: scaling the projection back underflowed the small diagonal entry.
+@example(exp10=-206.0, ratio=0.0, deg=3.003791949148701e-80)
 def test_accepted_matrices_are_psd_and_stay_accepted(exp10, ratio, deg):
     """Whatever is accepted is PSD as the floats stand and passes again unchanged."""
     largest = 10.0**exp10

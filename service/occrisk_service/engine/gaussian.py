@@ -172,7 +172,15 @@ def as_covariances(value: ArrayLike, size: int, name: str) -> FloatArray:
         p = 0.5 * p + 0.5 * p.transpose(0, 2, 1)
         if size == 2:
             p = _exactly_psd_2x2(p)
-        out[fix] = np.ldexp(p, e[fix, None, None])
+        back = np.ldexp(p, e[fix, None, None])
+        if size == 2:
+            # Scaling back can underflow a diagonal entry far below the largest (1e-300
+            # relative) while its off-diagonal survives: drop that negligible coupling so
+            # the stored matrix stays exactly PSD.
+            t = np.ldexp(back, -e[fix, None, None])
+            lost = det2(t[:, 0, 0], t[:, 0, 1], t[:, 1, 1]) < 0.0
+            back[lost, 0, 1] = back[lost, 1, 0] = 0.0
+        out[fix] = back
     return out
 
 
