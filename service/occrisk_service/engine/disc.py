@@ -84,7 +84,7 @@ from ._float import dd_neg as _dd_neg
 from ._float import two_prod as _two_prod
 from ._float import two_sum as _two_sum
 from .errors import InvalidInputError
-from .gaussian import as_covariances
+from .gaussian import as_planar_gaussians
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -207,15 +207,8 @@ def log_p_disc(mean: ArrayLike, cov: ArrayLike, radius: ArrayLike) -> FloatArray
 def _validate(
     mean: ArrayLike, cov: ArrayLike, radius: ArrayLike
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    m = np.asarray(mean, dtype=float)
-    if m.ndim != 2 or m.shape[1] != 2:
-        raise InvalidInputError(f"mean must have shape (N, 2), got {m.shape}", ("mean",))
+    m, s = as_planar_gaussians(mean, cov)
     n = m.shape[0]
-    s = np.asarray(cov, dtype=float)
-    if s.shape != (n, 2, 2):
-        raise InvalidInputError(
-            f"cov must have shape (N, 2, 2) = ({n}, 2, 2), got {s.shape}", ("cov",)
-        )
     r = np.asarray(radius, dtype=float)
     if r.ndim == 0:
         r = np.full(n, float(r))
@@ -223,13 +216,9 @@ def _validate(
         raise InvalidInputError(
             f"radius must be a scalar or have shape (N,) = ({n},), got {r.shape}", ("radius",)
         )
-    if not np.all(np.isfinite(m)):
-        raise InvalidInputError("mean must be finite", ("mean",))
-    if not np.all(np.isfinite(s)):
-        raise InvalidInputError("cov must be finite", ("cov",))
     if not np.all(np.isfinite(r) & (r > 0)):
         raise InvalidInputError("radius must be finite and > 0", ("radius",))
-    return m, as_covariances(s, 2, "cov"), r
+    return m, s, r
 
 
 # --------------------------------------------------------------------------

@@ -184,6 +184,42 @@ def as_covariances(value: ArrayLike, size: int, name: str) -> FloatArray:
     return out
 
 
+def as_planar_gaussians(mean: ArrayLike, cov: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Validate a batch of planar Gaussians.
+
+    Parameters
+    ----------
+    mean : array_like, shape (N, 2)
+        Means (m).
+    cov : array_like, shape (N, 2, 2)
+        Covariances (m^2), checked by :func:`as_covariances`.
+
+    Returns
+    -------
+    mean : ndarray (N, 2)
+    cov : ndarray (N, 2, 2)
+
+    Raises
+    ------
+    InvalidInputError
+        With ``loc`` ``("mean",)`` or ``("cov",)`` and the expected shape.
+    """
+    m = np.asarray(mean, dtype=float)
+    if m.ndim != 2 or m.shape[1] != 2:
+        raise InvalidInputError(f"mean must have shape (N, 2), got {m.shape}", ("mean",))
+    n = m.shape[0]
+    s = np.asarray(cov, dtype=float)
+    if s.shape != (n, 2, 2):
+        raise InvalidInputError(
+            f"cov must have shape (N, 2, 2) = ({n}, 2, 2), got {s.shape}", ("cov",)
+        )
+    if not np.all(np.isfinite(m)):
+        raise InvalidInputError("mean must be finite", ("mean",))
+    if not np.all(np.isfinite(s)):
+        raise InvalidInputError("cov must be finite", ("cov",))
+    return m, as_covariances(s, 2, "cov")
+
+
 def _exactly_psd_2x2(p: FloatArray) -> FloatArray:
     """``p`` (M, 2, 2), PSD up to rounding, with ``|p01|`` shrunk by ulps until ``det >= 0``.
 

@@ -71,7 +71,7 @@ from scipy import special
 
 from ._float import det2 as _det
 from .errors import InvalidInputError
-from .gaussian import as_covariances
+from .gaussian import as_planar_gaussians
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -184,7 +184,7 @@ def p_convex_polygon(mean: ArrayLike, cov: ArrayLike, vertices: ArrayLike) -> Fl
         not symmetric positive semi-definite, or ``vertices`` is not a convex
         polygon of non-zero area.
     """
-    m, s = _validate_gaussian(mean, cov)
+    m, s = as_planar_gaussians(mean, cov)
     v = _as_polygon(vertices, "vertices")
     return _p_polygon(m, s, v)
 
@@ -251,7 +251,7 @@ def p_rounded_polygon_bounds(
         As :func:`p_convex_polygon`, and if ``radius`` is negative or not finite,
         or ``segments`` is not an integer >= 8.
     """
-    m, s = _validate_gaussian(mean, cov)
+    m, s = as_planar_gaussians(mean, cov)
     v = _as_polygon(vertices, "vertices")
     r = float(radius)
     if not (math.isfinite(r) and r >= 0.0):
@@ -313,23 +313,6 @@ def _disc_polygons(
 # --------------------------------------------------------------------------
 # Validation (public edge)
 # --------------------------------------------------------------------------
-
-
-def _validate_gaussian(mean: ArrayLike, cov: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    m = np.asarray(mean, dtype=float)
-    if m.ndim != 2 or m.shape[1] != 2:
-        raise InvalidInputError(f"mean must have shape (N, 2), got {m.shape}", ("mean",))
-    n = m.shape[0]
-    s = np.asarray(cov, dtype=float)
-    if s.shape != (n, 2, 2):
-        raise InvalidInputError(
-            f"cov must have shape (N, 2, 2) = ({n}, 2, 2), got {s.shape}", ("cov",)
-        )
-    if not np.all(np.isfinite(m)):
-        raise InvalidInputError("mean must be finite", ("mean",))
-    if not np.all(np.isfinite(s)):
-        raise InvalidInputError("cov must be finite", ("cov",))
-    return m, as_covariances(s, 2, "cov")
 
 
 def _as_polygon(vertices: ArrayLike, name: str) -> FloatArray:
