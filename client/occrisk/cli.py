@@ -24,7 +24,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Awaitable, Sequence
+from collections.abc import Awaitable, Callable, Sequence
 from pathlib import Path
 from types import ModuleType
 from typing import Any, TextIO, TypeVar
@@ -271,10 +271,17 @@ def apply_overrides(scenario: dict[str, Any], samples: int | None, seed: int | N
 
 
 async def with_progress(
-    work: Awaitable[T], label: str, stream: TextIO, *, delay: float = 0.5, every: float = 0.2
+    work: Awaitable[T],
+    label: str,
+    stream: TextIO,
+    *,
+    delay: float = 0.5,
+    every: float = 0.2,
+    fraction: Callable[[], float | None] = lambda: None,
 ) -> T:
     """Await ``work``; if it takes longer than ``delay`` s and ``stream`` is a terminal,
-    show ``label`` with a spinner and the elapsed time, updated every ``every`` s."""
+    show ``label`` with a spinner, the completed ``fraction()`` when known (an
+    in-process run reports it) and the elapsed time, updated every ``every`` s."""
     task = asyncio.ensure_future(work)
     if not stream.isatty():
         return await task
@@ -285,7 +292,9 @@ async def with_progress(
         frame = 0
         while not done:
             elapsed = time.monotonic() - start
-            stream.write(f"\r{label} {SPINNER[frame % len(SPINNER)]} {elapsed:5.1f} s")
+            done_part = fraction()
+            share = "" if done_part is None else f" {100 * done_part:3.0f}%"
+            stream.write(f"\r{label} {SPINNER[frame % len(SPINNER)]}{share} {elapsed:5.1f} s")
             stream.flush()
             shown = True
             frame += 1
@@ -299,15 +308,19 @@ async def with_progress(
     return task.result()
 
 
-def _local_transport() -> httpx.AsyncBaseTransport:
-    """The service's app in this process: validation, limits and errors as a server's."""
-    app = _import_service(APP_FACTORY.split(":")[0], "assess --local").create_app()
-    return httpx.ASGITransport(app=app, raise_app_exceptions=False)
+def _local_transport(progress: Callable[[float], None]) -> httpx.AsyncBaseTransport:
+    """The service's app in this process: validation, limits and errors as a server's,
+    reporting the Monte Carlo run's completed fraction to ``progress``."""
+    module = _import_service(APP_FACTORY.split(":")[0], "assess --local")
+    return httpx.ASGITransport(app=module.create_app(progress=progress), raise_app_exceptions=False)
 
 
 async def _compute(scenario: dict[str, Any], args: argparse.Namespace, base_url: str) -> RiskResult:
+    completed: list[float] = []  # the engine reports from its worker thread
     if args.local:
-        client = AsyncRiskClient(base_url="http://local", transport=_local_transport())
+        client = AsyncRiskClient(
+            base_url="http://local", transport=_local_transport(completed.append)
+        )
     else:
         client = AsyncRiskClient(
             base_url=base_url,
@@ -319,7 +332,12 @@ async def _compute(scenario: dict[str, Any], args: argparse.Namespace, base_url:
         mc = scenario.get("monte_carlo")
         if isinstance(mc, dict) and "samples" in mc:
             label += f" ({mc['samples']} Monte Carlo samples)"
-        return await with_progress(client.risk(scenario), label, sys.stderr)
+        return await with_progress(
+            client.risk(scenario),
+            label,
+            sys.stderr,
+            fraction=lambda: completed[-1] if completed else None,
+        )
 
 
 def _assess(args: argparse.Namespace) -> int:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from occrisk import wire
 
@@ -147,3 +148,15 @@ def test_every_model_and_shape_runs(client, request_body):
         assert response.status_code == 200, (motion["model"], response.text)
         kinds = [o["p_collision"]["analytic_kind"] for o in response.json()["obstacles"]]
         assert kinds == expected, motion["model"]
+
+
+def test_an_in_process_app_reports_monte_carlo_progress(request_body):
+    from fastapi.testclient import TestClient
+
+    from occrisk_service.api.app import create_app
+
+    seen: list[float] = []
+    client = TestClient(create_app(progress=seen.append))
+    assert client.post("/v1/risk", json=request_body).status_code == 200
+    # Sampling, then the obstacle, then the grid: three equal units of work.
+    assert seen == pytest.approx([1 / 3, 2 / 3, 1.0])

@@ -226,6 +226,12 @@ def test_progress_is_shown_on_a_terminal_only():
     assert text.startswith("\rcomputing |") and " s" in text
     assert text.endswith("\r\033[K")  # the line is cleared for the table
     assert pipe.getvalue() == ""
+    with_share = Terminal()
+    known = cli.with_progress(
+        slow(), "computing", with_share, delay=0.02, every=0.02, fraction=lambda: 0.5
+    )
+    assert asyncio.run(known) == "done"
+    assert " 50% " in with_share.getvalue()
 
 
 def test_serve_runs_uvicorn_with_the_app_factory(monkeypatch):

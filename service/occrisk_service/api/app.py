@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from fastapi import FastAPI
 
 from .. import __version__
@@ -11,8 +13,19 @@ from .routers import meta, risk
 from .settings import Settings
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
-    """Build the occrisk service; ``settings`` default to the ``OCCRISK_*`` environment."""
+def create_app(
+    settings: Settings | None = None, *, progress: Callable[[float], None] | None = None
+) -> FastAPI:
+    """Build the occrisk service.
+
+    Parameters
+    ----------
+    settings : Settings, optional
+        Defaults to the ``OCCRISK_*`` environment.
+    progress : callable, optional
+        Called with the completed fraction of each /v1/risk Monte Carlo run (from the
+        worker thread); for an in-process caller such as ``occrisk assess --local``.
+    """
     settings = settings or Settings()
     app = FastAPI(
         title="occrisk",
@@ -20,6 +33,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         summary="Collision risk of candidate robot trajectories under uncertainty.",
     )
     app.state.settings = settings
+    app.state.progress = progress
     install_error_handlers(app)
     app.include_router(risk.router)
     app.include_router(meta.router)

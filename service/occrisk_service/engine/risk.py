@@ -333,7 +333,10 @@ def assess(
         poses = poses_of(robot, states)
         any_hit = np.zeros(n, dtype=bool)
         fcl_queries = 0
-        done, total = 0, max(len(obstacles) + len(grids), 1)
+        # Units of work: sampling the trajectories, then each obstacle and grid.
+        done, total = 1, 1 + len(obstacles) + len(grids)
+        if progress:
+            progress(done / total)
         for i, obstacle in enumerate(obstacles):
             centres = sample_normal(obstacle.mean, obstacle.cov, n, rng)
             budget = None if max_fcl_queries is None else max_fcl_queries - fcl_queries

@@ -6,7 +6,7 @@ import secrets
 from typing import Annotated
 
 import numpy as np
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Request
 
 from occrisk import wire
 
@@ -35,7 +35,9 @@ def _robot_and_controls(
 # Plain `def`: the numerics are CPU-bound and run in the thread pool.
 @router.post("/risk", response_model=wire.RiskResponse, responses=ERRORS)
 def post_risk(
-    request: wire.RiskRequest, settings: Annotated[Settings, Depends(get_settings)]
+    request: wire.RiskRequest,
+    settings: Annotated[Settings, Depends(get_settings)],
+    http: Request,
 ) -> wire.RiskResponse:
     """Per-step and whole-trajectory collision probabilities, analytic and Monte Carlo."""
     robot, controls = _robot_and_controls(request, settings)
@@ -59,6 +61,7 @@ def post_risk(
             sensors=sensors,
             monte_carlo=monte_carlo,
             max_fcl_queries=settings.max_fcl_queries,
+            progress=http.app.state.progress,
         )
     return risk_response(report)
 
