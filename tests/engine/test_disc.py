@@ -297,6 +297,16 @@ CASES: dict[str, tuple] = {
     "aniso_tail_1e-200": (_toward(140.0, _ANISO, 31.5), _ANISO, 1.0, None),
     "aniso_tail_1e-250": (_toward(140.0, _ANISO, 35.1), _ANISO, 1.0, None),
 }
+# Sigma ratios past 1e10 (eigenvalue ratio 1e-22) are still full rank: the minor axis is
+# not negligible next to the radius, so treating it as a line would give 0.
+CASES["ratio_1e11_minor_beside_disc"] = (
+    np.array([0.0, 10.0]),
+    np.diag([1e24, 100.0]),
+    1.0,
+    (1e-15, 1e-13),
+)
+CASES["ratio_1e11_minor_inside"] = (np.array([3.0, 0.2]), np.diag([1e14, 1e-8]), 1.0, None)
+
 # Tail cases named "..._1e-K" without a band must land within 3 decades of 1e-K.
 for _name, (_m, _c, _r, _band) in list(CASES.items()):
     if _band is None and "_1e-" in _name:

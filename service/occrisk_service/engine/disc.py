@@ -61,10 +61,12 @@ the mean. This matters: with ``s = 1e-6 R`` one ulp of ``R`` moves a 1e-200 tail
 ~4e-9 relative, so geometry accurate only to an ulp would miss 1e-9.
 
 Singular covariances are normal input. ``Sigma = 0`` gives the indicator
-``|m| <= R``; a smaller eigenvalue below ``1e-20`` times the larger one (or
-slightly negative from rounding: :func:`gaussian.as_covariances` projects such a
-matrix onto the PSD cone) is taken as 0 and gives the normal mass of the chord
-along the non-degenerate direction.
+``|m| <= R``; an exactly singular one (determinant 0 in exact arithmetic of the
+float entries, e.g. after :func:`gaussian.as_covariances` projected a rounding-level
+negative eigenvalue away) gives the normal mass of the chord along the
+non-degenerate direction. Any positive determinant, however small next to the
+largest eigenvalue, takes the full two-dimensional path: a minor standard deviation
+1e-11 of the major one can still be large next to the radius.
 """
 
 from __future__ import annotations
@@ -92,8 +94,11 @@ IntArray = NDArray[np.intp]
 
 __all__ = ["log_p_disc", "p_disc"]
 
-# Smaller eigenvalue below this fraction of the larger one: treated as exactly 0.
-_RANK_TOL = 1e-20
+# Determinant (relative to lam_max^2) at or below which the matrix is taken as rank one:
+# only an exactly singular one.
+_RANK_TOL = 0.0
+# Minor standard deviation, relative to max(R, |m|), below which it is taken as 0.
+_MINOR_RTOL = 1e-20
 # Lengths are scaled so that R is in [0.5, 1); supported range in those units.
 _MAX_LENGTH = 1e100
 _MIN_VARIANCE = 1e-280  # all |Sigma_ij| below this (R = 1 units): Sigma treated as 0
@@ -397,7 +402,12 @@ def _log_p(mean: FloatArray, cov: FloatArray, radius: FloatArray) -> FloatArray:
     lam1 = 0.5 * (an + dn) + np.hypot(0.5 * (an - dn), bn)
     dt = _dd_add(_two_prod(an, dn), _dd_neg(_two_prod(bn, bn)))
     det = dt[0] + dt[1]
-    rank1 = ~zero & (det <= _RANK_TOL * lam1 * lam1)
+    # Rank one: exactly singular, or a minor standard deviation below 1e-20 of the
+    # lengths in play (radius, |mean|), where no float input resolves it.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
+        minor = np.ldexp(det / lam1, e_c)
+    length = np.maximum(r, np.hypot(m0, m1))
+    rank1 = ~zero & ((det <= _RANK_TOL * lam1 * lam1) | (minor <= (_MINOR_RTOL * length) ** 2))
     full = ~zero & ~rank1
 
     # Sigma = 0: indicator of |m| <= R, boundary included.
