@@ -130,8 +130,8 @@ class Grid(_Model):
     id: str = Field(min_length=1)
     origin: Point
     resolution: Positive
-    width: int = Field(gt=0)
-    height: int = Field(gt=0)
+    width: int = Field(gt=0, strict=True)
+    height: int = Field(gt=0, strict=True)
     probabilities: list[Probability] | None = None
     occupancy: list[Annotated[int, Field(ge=-1, le=100)]] | None = None
     unknown_probability: Probability = 0.5
@@ -147,8 +147,9 @@ class Sensor(_Model):
 
 
 class MonteCarlo(_Model):
-    samples: int = Field(gt=0)
-    seed: int | None = Field(default=None, ge=0, lt=2**63)
+    # strict: true/false are not sample counts or seeds
+    samples: int = Field(gt=0, strict=True)
+    seed: int | None = Field(default=None, ge=0, lt=2**63, strict=True)
 
 
 class PropagateRequest(_Model):

@@ -138,6 +138,7 @@ CASES: list[tuple[str, tuple, object, tuple]] = [
         ("body", "robot", "motion", "parameters"),
     ),
     ("negative samples", ("monte_carlo", "samples"), -5, ("body", "monte_carlo", "samples")),
+    ("boolean samples", ("monte_carlo", "samples"), True, ("body", "monte_carlo", "samples")),
     (
         "duplicate obstacle id",
         ("obstacles", 1),
