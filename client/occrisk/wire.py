@@ -21,6 +21,10 @@ MAX_MAGNITUDE = 1e15
 
 Finite = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False, le=MAX_MAGNITUDE)]
+#: Sizes (radius, length, width; m): at least a nanometre, so probabilities stay
+#: representable next to positions of up to MAX_MAGNITUDE.
+MIN_SIZE = 1e-9
+Size = Annotated[float, Field(ge=MIN_SIZE, allow_inf_nan=False, le=MAX_MAGNITUDE)]
 Probability = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
 Vector = list[Finite]
 Matrix = list[list[Finite]]
@@ -66,7 +70,7 @@ class UncertainParameters(_Model):
 
 class Circle(_Model):
     type: Literal["circle"] = "circle"
-    radius: Positive
+    radius: Size
 
 
 class Rectangle(_Model):
@@ -74,8 +78,8 @@ class Rectangle(_Model):
     fixed rotation within the body frame (an obstacle's orientation)."""
 
     type: Literal["rectangle"] = "rectangle"
-    length: Positive
-    width: Positive
+    length: Size
+    width: Size
     yaw: Finite = 0.0
 
 

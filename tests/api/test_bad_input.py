@@ -140,6 +140,12 @@ CASES: list[tuple[str, tuple, object, tuple]] = [
     ("negative samples", ("monte_carlo", "samples"), -5, ("body", "monte_carlo", "samples")),
     ("boolean samples", ("monte_carlo", "samples"), True, ("body", "monte_carlo", "samples")),
     (
+        "radius below a nanometre",
+        ("robot", "shape", "radius"),
+        1e-12,
+        ("body", "robot", "shape", "radius"),
+    ),
+    (
         "duplicate obstacle id",
         ("obstacles", 1),
         {"id": "o1", "shape": {"type": "circle", "radius": 0.1}, "mean": [3, 3]},
@@ -197,6 +203,14 @@ def test_bicycle_samples_must_stay_physical(
     status, body = _post(client, request_body)
     assert status == 422, body
     assert body["detail"][0]["loc"] == loc
+
+
+def test_an_uncertain_parameter_mean_is_named_where_it_was_given(client, request_body):
+    request_body["robot"]["motion"] = BICYCLE
+    request_body["robot"]["parameters"] = {"names": ["wheelbase"], "mean": [-1.0], "cov": [[0]]}
+    status, body = _post(client, request_body)
+    assert status == 422
+    assert body["detail"][0]["loc"] == ["body", "robot", "parameters", "mean", 0]
 
 
 def test_rank_deficient_and_tiny_scale_covariances_are_fine(client, request_body):

@@ -112,8 +112,14 @@ def motion_model(
             "or declare it uncertain in robot.parameters",
             (*loc, "parameters"),
         )
-    with located(*loc, "parameters", extend=True):
+    try:
         return cls(dt=spec.dt, **nominal)
+    except InvalidInputError as exc:
+        field = str(exc.loc[0]) if exc.loc else ""
+        if field in uncertain_means:  # the value came from robot.parameters.mean
+            index = list(uncertain_means).index(field)
+            raise InvalidInputError(exc.message, (*loc[:-1], "parameters", "mean", index)) from None
+        raise InvalidInputError(exc.message, (*loc, "parameters", *exc.loc)) from None
 
 
 def robot_of(spec: wire.Robot, loc: Loc = ("body", "robot")) -> risk.Robot:

@@ -53,7 +53,9 @@ def collide_posed(
     Returns
     -------
     array (K,) of bool
-        FCL's verdict per query (contact counts as collision).
+        FCL's verdict per query. FCL reports overlaps; at exact contact (and within
+        ~1e-8 m of it) it may say no. The vectorized pre-test, which decides every
+        pair it can, counts contact as collision.
     """
     poses_a = np.asarray(poses_a, dtype=float)
     poses_b = np.asarray(poses_b, dtype=float)

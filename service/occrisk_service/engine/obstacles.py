@@ -84,7 +84,9 @@ def signed_distance(points: FloatArray, shape: Shape) -> FloatArray:
     inside_depth = np.max(np.einsum("...kj,kj->...k", rel, normals), axis=-1)
     # Outside: the nearest point of the boundary lies on some edge v_k -> v_k+1.
     edges = np.roll(v, -1, axis=0) - v
-    t = np.clip(np.einsum("...kj,kj->...k", rel, edges) / np.sum(edges**2, axis=1), 0.0, 1.0)
+    along, length2 = np.einsum("...kj,kj->...k", rel, edges), np.sum(edges**2, axis=1)
+    # An edge too short to square (1e-160 m) is a point: its nearest point is its start.
+    t = np.clip(np.divide(along, length2, out=np.zeros_like(along), where=length2 > 0), 0, 1)
     gap = np.linalg.norm(rel - t[..., None] * edges, axis=-1).min(axis=-1)
     return np.where(inside_depth <= 0, inside_depth, gap)
 

@@ -288,15 +288,17 @@ def assess(
     belief = prediction.belief
     turns = robot.model.heading_index is not None
     obstacle_analytic = []
-    for obstacle in obstacles:
+    for i, obstacle in enumerate(obstacles):
         rel_mean, rel_cov = relative_position(belief.position_mean, belief.position_cov, obstacle)
-        obstacle_analytic.append(
-            (
-                rel_mean,
-                rel_cov,
-                analytic_collision(robot.shape, rel_mean, rel_cov, obstacle, robot_turns=turns),
+        try:
+            analytic = analytic_collision(
+                robot.shape, rel_mean, rel_cov, obstacle, robot_turns=turns
             )
-        )
+        except InvalidInputError as exc:
+            raise InvalidInputError(
+                f"relative position to this obstacle: {exc.message}", ("obstacles", i)
+            ) from None
+        obstacle_analytic.append((rel_mean, rel_cov, analytic))
     pose_mean, pose_cov = pose_moments(robot, belief)
     grid_analytic = [
         grid_mod.p_collision_gaussian(g.grid, robot.shape, pose_mean, pose_cov) for g in grids

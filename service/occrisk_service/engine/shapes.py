@@ -40,8 +40,11 @@ class Polygon:
             raise InvalidInputError("vertices must have shape (K, 2) with K >= 3", ("vertices",))
         if not np.all(np.isfinite(v)):
             raise InvalidInputError("vertices must be finite", ("vertices",))
-        # Judge convexity on the polygon scaled to unit size: no overflow, scale-free.
-        u = v / np.max(np.abs(v)) if np.any(v) else v
+        # Judge convexity on the polygon moved to its centroid and scaled to unit size:
+        # no overflow, and independent of its size and of where its body origin is.
+        u = v - v.mean(axis=0)
+        size = np.max(np.abs(u))
+        u = u / size if size > 0 else u
         edges = np.roll(u, -1, axis=0) - u
         nxt = np.roll(edges, -1, axis=0)
         cross = edges[:, 0] * nxt[:, 1] - edges[:, 1] * nxt[:, 0]
@@ -62,6 +65,7 @@ class Polygon:
         """Outward unit normals (K, 2) of the edges ``v[k] -> v[k+1]``."""
         e = np.roll(self.vertices, -1, axis=0) - self.vertices
         n = np.column_stack([e[:, 1], -e[:, 0]])
+        n = n / np.max(np.abs(n), axis=1, keepdims=True)  # no underflow for tiny edges
         return n / np.linalg.norm(n, axis=1, keepdims=True)
 
 
