@@ -152,8 +152,9 @@ def inscribed_radius(shape: Shape) -> float:
     """
     if isinstance(shape, Circle):
         return shape.radius
-    # Distance from the origin to each edge line, signed positive inside.
-    d = -np.einsum("kj,kj->k", shape.edge_normals, shape.vertices)
+    # n_k . v_k is the distance from the origin to edge k's line (outward normals),
+    # positive on the inner side; the nearest edge line bounds the disc.
+    d = np.einsum("kj,kj->k", shape.edge_normals, shape.vertices)
     return float(max(0.0, d.min()))
 
 
