@@ -37,15 +37,6 @@ def located(*prefix: str | int, extend: bool = False) -> Iterator[None]:
         raise InvalidInputError(exc.message, (*prefix, *exc.loc) if extend else prefix) from None
 
 
-@contextmanager
-def engine_errors() -> Iterator[None]:
-    """Engine errors raised while computing name engine arguments; anchor them in the body."""
-    try:
-        yield
-    except InvalidInputError as exc:
-        raise InvalidInputError(exc.message, ("body", *exc.loc)) from None
-
-
 def matrix(rows: list[list[float]], shape: tuple[int, int], loc: Loc) -> np.ndarray:
     """A list of rows as an array of ``shape``; ragged or wrong-size input is refused."""
     if len(rows) != shape[0] or any(len(r) != shape[1] for r in rows):

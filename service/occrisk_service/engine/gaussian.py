@@ -21,36 +21,6 @@ SYMMETRY_RTOL = 1e-9
 PSD_RTOL = 1e-9
 
 
-def as_vector(value: ArrayLike, size: int, name: str) -> FloatArray:
-    """Validate a finite float vector of a given length.
-
-    Parameters
-    ----------
-    value : array_like, shape (size,)
-        The vector (any units).
-    size : int
-        Required length.
-    name : str
-        Argument name, used as the ``loc`` of the error.
-
-    Returns
-    -------
-    ndarray, shape (size,)
-        ``value`` as float64.
-
-    Raises
-    ------
-    InvalidInputError
-        If the shape is not ``(size,)`` or an entry is not finite.
-    """
-    v = np.asarray(value, dtype=float)
-    if v.shape != (size,):
-        raise InvalidInputError(f"must have shape ({size},), got {v.shape}", (name,))
-    if not np.all(np.isfinite(v)):
-        raise InvalidInputError("must contain only finite numbers", (name,))
-    return v
-
-
 def as_covariance(value: ArrayLike, size: int, name: str) -> FloatArray:
     """Validate one covariance matrix; :func:`as_covariances` for a single matrix.
 

@@ -52,7 +52,8 @@ def post_risk(
     check_grid_work(grids, robot.shape, controls.shape[0], samples, settings)
     obstacles = convert.obstacles_of(request.obstacles)
     sensors = convert.sensors_of(request.sensors)
-    with convert.engine_errors():
+    # Engine errors name request fields below the body (e.g. ("obstacles", 0)).
+    with convert.located("body", extend=True):
         report = risk.assess(
             robot,
             controls,
@@ -73,5 +74,5 @@ def post_propagate(
     """Analytic belief at every state and predicted measurements (no collision checks)."""
     robot, controls = _robot_and_controls(request, settings)
     sensors = convert.sensors_of(request.sensors)
-    with convert.engine_errors():
+    with convert.located("body", extend=True):
         return propagate_response(risk.predict(robot, controls, sensors))
