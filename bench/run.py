@@ -14,8 +14,9 @@ from scipy import integrate
 
 from occrisk_service.engine import risk
 from occrisk_service.engine.disc import p_disc
+from occrisk_service.engine.geometry import PosedRobot, sampled_collisions, sampled_collisions_fcl
 from occrisk_service.engine.motion import Unicycle
-from occrisk_service.engine.obstacles import Obstacle, sampled_collisions
+from occrisk_service.engine.obstacles import Obstacle
 from occrisk_service.engine.propagation import Uncertainty
 from occrisk_service.engine.sampling import sample_trajectories
 from occrisk_service.engine.shapes import Circle, rectangle
@@ -107,7 +108,7 @@ def main() -> None:
     base = median_seconds(dblquad_all, 3)
     row("p_disc, 21 states", ours, base, "scipy dblquad per state (epsrel 1e-10)")
 
-    # 3. Monte Carlo collision checks: rectangle robot vs rectangle obstacle, pre-test vs all-FCL.
+    # 3. Monte Carlo collision checks: rectangle robot vs rectangle obstacle, exact vs all-FCL.
     unc_wide = Uncertainty(
         np.zeros(3), np.diag([0.05, 0.05, 0.2]), Q, np.zeros((2, 2)), np.ones(2), np.zeros((2, 2))
     )
@@ -115,9 +116,11 @@ def main() -> None:
     obstacle = Obstacle("o", rectangle(0.5, 0.3, 0.3), np.array([1.5, 0.3]), np.diag([0.01, 0.01]))
     centres = np.tile(obstacle.mean, (2_000, 1))
     robot_shape = rectangle(0.5, 0.3)
-    ours = median_seconds(lambda: sampled_collisions(robot_shape, states, obstacle, centres), 5)
+    ours = median_seconds(
+        lambda: sampled_collisions(PosedRobot(robot_shape, states), obstacle.shape, centres), 5
+    )
     base = median_seconds(
-        lambda: sampled_collisions(robot_shape, states, obstacle, centres, pretest=False), 3
+        lambda: sampled_collisions_fcl(PosedRobot(robot_shape, states), obstacle.shape, centres), 3
     )
     row("collisions 2k x 21, rect vs rect", ours, base, "every sample through FCL")
 
@@ -126,7 +129,7 @@ def main() -> None:
     circle = Obstacle("o1", Circle(0.3), np.array([1.5, 0.4]), np.diag([0.01, 0.01]))
     ours = median_seconds(
         lambda: risk.assess(
-            robot, controls, obstacles=[circle], monte_carlo=risk.MonteCarloOptions(10_000, 42)
+            robot, controls, risk.World((circle,)), monte_carlo=risk.MonteCarloOptions(10_000, 42)
         ),
         5,
     )
@@ -135,7 +138,7 @@ def main() -> None:
 
     def naive() -> None:
         lesson_loop(1_000)  # scaled x10 below, like row 1
-        sampled_collisions(robot.shape, lab_states, circle, lab_centres, pretest=False)
+        sampled_collisions_fcl(PosedRobot(robot.shape, lab_states), circle.shape, lab_centres)
 
     loop = 9 * median_seconds(lambda: lesson_loop(1_000), 1)
     base = loop + median_seconds(naive, 1)

@@ -1,10 +1,12 @@
 """A small planner on top of occrisk: pick the fastest safe candidate trajectory.
 
-It generates constant-command candidates (speed x turn rate) for the world of
-``lesson_lab.json``, asks the service for each one's collision risk, and picks the
-fastest whose whole-trajectory collision probability is under 1% with 95%
-confidence: the Monte Carlo upper 95% bound, not the point estimate, must be below
-the threshold. Run it against ``make run``'s service:
+It stores the world of ``lesson_lab.json`` once (``put_world``), generates
+constant-command candidates (speed x turn rate), scores all of them in one batch
+call against that world, and picks the fastest whose whole-trajectory collision
+probability is under 1% with 95% confidence: the Monte Carlo upper 95% bound, not
+the point estimate, must be below the threshold. Every candidate uses the same
+random streams (common random numbers), so their differences are not sampling
+noise. Run it against ``make run``'s service:
 
     .venv/bin/python examples/planner.py [--url http://127.0.0.1:8000]
 """
@@ -12,7 +14,6 @@ the threshold. Run it against ``make run``'s service:
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import sys
 from pathlib import Path
@@ -28,15 +29,13 @@ TURN_RATES = (-0.6, -0.3, 0.0, 0.2)  # rad/s
 STEPS = 20
 
 
-def candidates(world: dict) -> list[tuple[float, float, dict]]:
-    """(speed, turn rate, /v1/risk request) for every constant command."""
-    out = []
-    for v in SPEEDS:
-        for omega in TURN_RATES:
-            request = copy.deepcopy(world)
-            request["controls"] = np.tile([v, omega], (STEPS, 1))
-            out.append((v, omega, request))
-    return out
+def candidates() -> list[dict]:
+    """One batch candidate per constant command (speed, turn rate)."""
+    return [
+        {"id": f"v={v} omega={omega}", "controls": np.tile([v, omega], (STEPS, 1))}
+        for v in SPEEDS
+        for omega in TURN_RATES
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -44,19 +43,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--url", default=None, help="service URL (default $OCCRISK_URL)")
     parser.add_argument("--samples", type=int, default=4000, help="Monte Carlo samples")
     args = parser.parse_args(argv)
-    world = json.loads((HERE / "lesson_lab.json").read_text())
-    world["monte_carlo"] = {"samples": args.samples, "seed": 1}
-
+    scenario = json.loads((HERE / "lesson_lab.json").read_text())
+    world = {"obstacles": scenario["obstacles"], "grids": scenario["grids"]}
+    fan = candidates()
     rows = []
     try:
         with RiskClient(base_url=args.url, timeout=120) as client:
-            for v, omega, request in candidates(world):
-                p = client.risk(request).trajectory.p_collision
-                assert p.monte_carlo is not None and p.monte_carlo_ci95 is not None
-                rows.append((v, omega, p.monte_carlo, p.monte_carlo_ci95[1], p.upper_bound))
+            ref = client.put_world(world)  # stored once, by content hash
+            batch = client.risk_batch(
+                {
+                    "world": {"ref": ref},
+                    "robot": scenario["robot"],
+                    "candidates": fan,
+                    "monte_carlo": {"samples": args.samples, "seed": 1},
+                    "detail": "summary",
+                }
+            )
     except OccriskError as exc:
         print(f"planner: {exc}", file=sys.stderr)
         return 2
+    for candidate, result in zip(fan, batch, strict=True):
+        v, omega = candidate["controls"][0]
+        p = result.trajectory.p_collision
+        assert p.monte_carlo is not None and p.monte_carlo_ci95 is not None
+        rows.append((v, omega, p.monte_carlo, p.monte_carlo_ci95[1], p.upper_bound))
 
     print(
         f"{'v m/s':>6} {'omega rad/s':>11} {'P(collision) MC':>16} {'upper 95%':>10} "

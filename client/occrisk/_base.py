@@ -29,9 +29,10 @@ from .errors import (
     StatusError,
     TransportError,
     UnexpectedResponseError,
+    WorldNotFoundError,
     format_loc,
 )
-from .results import Health, PropagateResult, RiskResult
+from .results import BatchResult, Health, PropagateResult, RiskResult
 
 T = TypeVar("T")
 M = TypeVar("M", bound=pydantic.BaseModel)
@@ -98,12 +99,15 @@ class Retry:
 
 @dataclass(frozen=True)
 class Call(Generic[T]):
-    """One API call, ready to send: method, path, JSON body and the parser of a 2xx."""
+    """One API call, ready to send: method, path, JSON body and the parser of a 2xx.
+    ``world`` is the world to store again if the service answers that the request's
+    world ref is unknown (the client stored it with ``put_world``)."""
 
     method: Literal["GET", "POST"]
     path: str
     content: bytes | None
     parse: Callable[[httpx.Response], T]
+    world: wire.World | None = None
 
 
 _ATOMS = frozenset({float, int, str, bool, type(None)})
@@ -210,15 +214,27 @@ def status_error(response: httpx.Response) -> StatusError:
         detail = wire.ErrorResponse.model_validate_json(response.content).detail
     except pydantic.ValidationError:
         pass  # not the service's error body (a proxy's page, plain text): keep the text
-    code = response.status_code
+    return status_error_of(response.status_code, detail, text=response.text, response=response)
+
+
+def status_error_of(
+    code: int,
+    detail: list[wire.ErrorItem],
+    *,
+    text: str = "",
+    response: httpx.Response | None = None,
+) -> StatusError:
+    """The :class:`StatusError` subclass for status ``code`` with the service's ``detail``."""
     cls: type[StatusError] = StatusError
     if code == 422:
         cls = InvalidRequestError
     elif code == 413:
         cls = RequestTooLargeError
+    elif code == 404 and any(item.type == "world_not_found" for item in detail):
+        cls = WorldNotFoundError
     elif code >= 500:
         cls = ServerError
-    return cls(code, detail, text=response.text, response=response)
+    return cls(code, detail, text=text, response=response)
 
 
 def resolve_base_url(base_url: str | None) -> str:
@@ -265,6 +281,8 @@ class BaseClient:
         }
         if api_key:
             self._headers["authorization"] = f"Bearer {api_key}"
+        #: Worlds stored with put_world, by ref: uploaded again when the service lost one.
+        self._worlds: dict[str, wire.World] = {}
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(base_url={self.base_url!r})"
@@ -272,8 +290,25 @@ class BaseClient:
     # -- calls -------------------------------------------------------------------------
 
     def _risk_call(self, request: RequestLike) -> Call[RiskResult]:
-        body = _body(validated(request, wire.RiskRequest))
-        return Call("POST", "/v1/risk", body, _parser(wire.RiskResponse, RiskResult.from_wire))
+        model = validated(request, wire.RiskRequest)
+        parse = _parser(wire.RiskResponse, RiskResult.from_wire)
+        return Call("POST", "/v1/risk", _body(model), parse, self._held_world(model.world))
+
+    def _risk_batch_call(self, request: RequestLike) -> Call[BatchResult]:
+        model = validated(request, wire.BatchRequest)
+        parse = _parser(wire.BatchResponse, BatchResult.from_wire)
+        return Call("POST", "/v1/risk/batch", _body(model), parse, self._held_world(model.world))
+
+    def _put_world_call(self, world: RequestLike | wire.World) -> Call[str]:
+        model = validated(world, wire.World)
+        self._worlds[wire.world_ref(model)] = model
+
+        parse = _parser(wire.WorldStored, lambda stored: stored.ref)
+        return Call("POST", "/v1/worlds", _body(model), parse)
+
+    def _held_world(self, spec: wire.World | wire.WorldRef | None) -> wire.World | None:
+        """The world behind a ref this client stored, to store again if it was evicted."""
+        return self._worlds.get(spec.ref) if isinstance(spec, wire.WorldRef) else None
 
     def _propagate_call(self, request: RequestLike) -> Call[PropagateResult]:
         body = _body(validated(request, wire.PropagateRequest, drop=RISK_ONLY_FIELDS))

@@ -36,6 +36,7 @@ from . import __version__
 from ._base import DEFAULT_URL, URL_ENV, Retry, resolve_base_url
 from .client import AsyncRiskClient
 from .errors import OccriskConnectionError, OccriskError
+from .local import SERVICE_MODULE, LocalRiskClient
 from .results import CollisionSeries, RiskResult
 
 __all__ = ["main"]
@@ -308,36 +309,26 @@ async def with_progress(
     return task.result()
 
 
-def _local_transport(progress: Callable[[float], None]) -> httpx.AsyncBaseTransport:
-    """The service's app in this process: validation, limits and errors as a server's,
-    reporting the Monte Carlo run's completed fraction to ``progress``."""
-    module = _import_service(APP_FACTORY.split(":")[0], "assess --local")
-    return httpx.ASGITransport(app=module.create_app(progress=progress), raise_app_exceptions=False)
-
-
 async def _compute(scenario: dict[str, Any], args: argparse.Namespace, base_url: str) -> RiskResult:
     completed: list[float] = []  # the engine reports from its worker thread
+    label = "computing in process" if args.local else f"waiting for {base_url}"
+    mc = scenario.get("monte_carlo")
+    if isinstance(mc, dict) and "samples" in mc:
+        label += f" ({mc['samples']} Monte Carlo samples)"
     if args.local:
-        client = AsyncRiskClient(
-            base_url="http://local", transport=_local_transport(completed.append)
-        )
-    else:
-        client = AsyncRiskClient(
-            base_url=base_url,
-            timeout=httpx.Timeout(args.timeout, connect=min(args.timeout, 5.0)),
-            retries=Retry(retries=args.retries),
-        )
-    async with client:
-        label = "computing in process" if args.local else f"waiting for {client.base_url}"
-        mc = scenario.get("monte_carlo")
-        if isinstance(mc, dict) and "samples" in mc:
-            label += f" ({mc['samples']} Monte Carlo samples)"
+        _import_service(SERVICE_MODULE, "assess --local")  # a usage error, not a traceback
+        local = LocalRiskClient(progress=completed.append)
+        work: Awaitable[RiskResult] = asyncio.to_thread(local.risk, scenario)
         return await with_progress(
-            client.risk(scenario),
-            label,
-            sys.stderr,
-            fraction=lambda: completed[-1] if completed else None,
+            work, label, sys.stderr, fraction=lambda: completed[-1] if completed else None
         )
+    client = AsyncRiskClient(
+        base_url=base_url,
+        timeout=httpx.Timeout(args.timeout, connect=min(args.timeout, 5.0)),
+        retries=Retry(retries=args.retries),
+    )
+    async with client:
+        return await with_progress(client.risk(scenario), label, sys.stderr)
 
 
 def _assess(args: argparse.Namespace) -> int:

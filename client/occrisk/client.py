@@ -16,7 +16,8 @@ import httpx
 
 from . import wire
 from ._base import DEFAULT_TIMEOUT, BaseClient, Call, RequestLike, Retry, TimeoutLike
-from .results import Health, PropagateResult, RiskResult
+from .errors import WorldNotFoundError
+from .results import BatchResult, Health, PropagateResult, RiskResult
 
 __all__ = ["AsyncRiskClient", "RiskClient"]
 
@@ -109,6 +110,48 @@ class RiskClient(BaseClient):
         """
         return self._request(self._risk_call(request))
 
+    def risk_batch(self, request: RequestLike) -> BatchResult:
+        """Many candidate trajectories against one world (``POST /v1/risk/batch``).
+
+        Parameters
+        ----------
+        request : wire.BatchRequest or mapping
+            ``world`` (inline, or ``{"ref": ...}`` from :meth:`put_world`), a default
+            ``robot``, ``candidates`` (each an ``id``, ``controls`` and optionally its
+            own ``robot``), ``sensors``, ``monte_carlo`` and ``detail``.
+
+        Returns
+        -------
+        BatchResult
+            One result per candidate, in request order; all share the seed's random
+            streams, so their differences are estimated with low variance.
+
+        Raises
+        ------
+        WorldNotFoundError
+            The world ref is unknown to the service and this client did not store it
+            (a world stored with :meth:`put_world` is uploaded again and the request
+            retried once). Otherwise as :meth:`risk`.
+        """
+        return self._request(self._risk_batch_call(request))
+
+    def put_world(self, world: RequestLike) -> str:
+        """Store a world on the service (``POST /v1/worlds``) and return its ref.
+
+        Parameters
+        ----------
+        world : wire.World or mapping
+            ``obstacles`` and ``grids``.
+
+        Returns
+        -------
+        str
+            The world's content hash; send ``{"world": {"ref": ref}}`` in ``risk`` or
+            ``risk_batch``. The client keeps the world and stores it again if the
+            service evicted it.
+        """
+        return self._request(self._put_world_call(world))
+
     def propagate(self, request: RequestLike) -> PropagateResult:
         """Belief and predicted measurements only (``POST /v1/propagate``).
 
@@ -149,6 +192,15 @@ class RiskClient(BaseClient):
         self.close()
 
     def _request(self, call: Call[T]) -> T:
+        try:
+            return self._send(call)
+        except WorldNotFoundError:
+            if call.world is None:
+                raise
+            self._send(self._put_world_call(call.world))
+            return self._send(call)
+
+    def _send(self, call: Call[T]) -> T:
         attempt = 1
         while True:
             request = self._build(self._http, call)
@@ -211,6 +263,14 @@ class AsyncRiskClient(BaseClient):
         """Collision risk of one candidate trajectory; see :meth:`RiskClient.risk`."""
         return await self._request(self._risk_call(request))
 
+    async def risk_batch(self, request: RequestLike) -> BatchResult:
+        """Many candidates against one world; see :meth:`RiskClient.risk_batch`."""
+        return await self._request(self._risk_batch_call(request))
+
+    async def put_world(self, world: RequestLike) -> str:
+        """Store a world and return its ref; see :meth:`RiskClient.put_world`."""
+        return await self._request(self._put_world_call(world))
+
     async def propagate(self, request: RequestLike) -> PropagateResult:
         """Belief and predicted measurements only; see :meth:`RiskClient.propagate`."""
         return await self._request(self._propagate_call(request))
@@ -240,6 +300,15 @@ class AsyncRiskClient(BaseClient):
         await self.aclose()
 
     async def _request(self, call: Call[T]) -> T:
+        try:
+            return await self._send(call)
+        except WorldNotFoundError:
+            if call.world is None:
+                raise
+            await self._send(self._put_world_call(call.world))
+            return await self._send(call)
+
+    async def _send(self, call: Call[T]) -> T:
         attempt = 1
         while True:
             request = self._build(self._http, call)

@@ -9,6 +9,7 @@ Every exception the client raises on purpose derives from :class:`OccriskError`:
     ├── StatusError                   the service answered with a 4xx/5xx status
     │   ├── InvalidRequestError       422, or refused by the client's own validation
     │   ├── RequestTooLargeError      413: over a configured limit of the service
+    │   ├── WorldNotFoundError        404: a world ref the service does not hold
     │   └── ServerError               5xx (503 after the retries ran out)
     └── UnexpectedResponseError       a 2xx answer the wire models do not accept
 
@@ -42,6 +43,7 @@ __all__ = [
     "StatusError",
     "TransportError",
     "UnexpectedResponseError",
+    "WorldNotFoundError",
     "format_loc",
 ]
 
@@ -174,6 +176,12 @@ class RequestTooLargeError(StatusError):
             if item.type == "limit_exceeded" and "max_body_bytes" in item.msg:
                 return "max_body_bytes"
         return None
+
+
+class WorldNotFoundError(StatusError):
+    """HTTP 404: the world ``ref`` is unknown to the service (never stored, or evicted
+    from its cache). A client that stored the world itself (``put_world``) uploads it
+    again and retries once before raising this."""
 
 
 class ServerError(StatusError):

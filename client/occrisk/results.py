@@ -12,7 +12,7 @@ T = number of controls, so there are T + 1 states t = 0..T, and n = state size.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,13 +22,16 @@ from numpy.typing import NDArray
 from . import wire
 
 __all__ = [
+    "BatchResult",
     "Belief",
+    "CandidateResult",
     "CollisionSeries",
     "GaussianSeries",
     "GridResult",
     "Health",
     "Measurement",
     "ObstacleResult",
+    "Peak",
     "PropagateResult",
     "RiskResult",
     "TrajectoryCollision",
@@ -365,6 +368,118 @@ class RiskResult(PropagateResult):
             f"RiskResult(steps={self.times.size - 1}, obstacles={[o.id for o in self.obstacles]}, "
             f"grids={[g.id for g in self.grids]}, upper_bound={p.upper_bound:.4g}{mc})"
         )
+
+
+@dataclass(frozen=True, eq=False)
+class Peak:
+    """The largest per-state collision probability of one obstacle or grid.
+
+    Attributes
+    ----------
+    id : str
+    object : {"obstacle", "grid"}
+    analytic, analytic_kind, analytic_time
+        The largest analytic value, its kind and the time (s) of its state.
+    monte_carlo, monte_carlo_ci95, monte_carlo_time
+        The largest Monte Carlo fraction, its Wilson 95% interval and time; None
+        without sampling.
+    """
+
+    id: str
+    object: str
+    analytic: float
+    analytic_kind: str
+    analytic_time: float
+    monte_carlo: float | None
+    monte_carlo_ci95: tuple[float, float] | None
+    monte_carlo_time: float | None
+
+    @classmethod
+    def from_wire(cls, raw: wire.ObjectPeak) -> Peak:
+        p = raw.peak
+        ci = p.monte_carlo_ci95
+        return cls(
+            raw.id,
+            raw.object,
+            p.analytic,
+            p.analytic_kind,
+            p.analytic_time,
+            p.monte_carlo,
+            None if ci is None else (float(ci[0]), float(ci[1])),
+            p.monte_carlo_time,
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class CandidateResult:
+    """One candidate of a batch.
+
+    Attributes
+    ----------
+    id : str
+    trajectory : TrajectoryResult
+    peaks : tuple of Peak
+        Each obstacle's and grid's, in request order; look one up with :meth:`peak`.
+    risk : RiskResult or None
+        The whole answer (``detail: "full"``), as :meth:`RiskClient.risk` gives it.
+    monte_carlo : wire.MonteCarloOut or None
+    raw : wire.CandidateRisk or wire.CandidateSummary
+    """
+
+    id: str
+    trajectory: TrajectoryResult
+    peaks: tuple[Peak, ...]
+    risk: RiskResult | None
+    monte_carlo: wire.MonteCarloOut | None
+    raw: wire.CandidateRisk | wire.CandidateSummary = field(repr=False)
+
+    @classmethod
+    def from_wire(cls, raw: wire.CandidateRisk | wire.CandidateSummary) -> CandidateResult:
+        full = RiskResult.from_wire(raw) if isinstance(raw, wire.CandidateRisk) else None
+        return cls(
+            raw.id,
+            TrajectoryResult(
+                TrajectoryCollision.from_wire(raw.trajectory.p_collision), raw.trajectory
+            ),
+            tuple(Peak.from_wire(p) for p in raw.peaks),
+            full,
+            raw.monte_carlo,
+            raw,
+        )
+
+    def peak(self, id: str) -> Peak:
+        """The peak of the obstacle or grid with this ``id`` (KeyError naming the ids)."""
+        result: Peak = _lookup("object", id, self.peaks)
+        return result
+
+    def is_safe(self, threshold: float) -> bool:
+        """Whether :meth:`TrajectoryCollision.decision_bound` is below ``threshold``."""
+        value, _ = self.trajectory.p_collision.decision_bound()
+        return value < threshold
+
+
+@dataclass(frozen=True, eq=False)
+class BatchResult:
+    """Answer of ``risk_batch``: one :class:`CandidateResult` per candidate, in request
+    order; ``raw`` is the wire.BatchResponse."""
+
+    results: tuple[CandidateResult, ...]
+    raw: wire.BatchResponse = field(repr=False)
+
+    @classmethod
+    def from_wire(cls, raw: wire.BatchResponse) -> BatchResult:
+        return cls(tuple(CandidateResult.from_wire(r) for r in raw.results), raw)
+
+    def candidate(self, id: str) -> CandidateResult:
+        """The candidate with this ``id`` (KeyError naming the ids there are)."""
+        result: CandidateResult = _lookup("candidate", id, self.results)
+        return result
+
+    def __len__(self) -> int:
+        return len(self.results)
+
+    def __iter__(self) -> Iterator[CandidateResult]:
+        return iter(self.results)
 
 
 @dataclass(frozen=True)

@@ -10,10 +10,11 @@ as 422 errors with the offending field's ``loc``.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
 
 #: Largest magnitude accepted for any number (m, rad, s and their squares alike): far
 #: beyond any physical robot, and small enough that squares and sums stay finite.
@@ -92,16 +93,21 @@ class Polygon(_Model):
 
 
 Shape = Annotated[Circle | Rectangle | Polygon, Field(discriminator="type")]
-_SHAPE_TAGS = frozenset({"circle", "rectangle", "polygon"})
+#: The tags pydantic puts into error paths after these fields (tagged unions).
+_UNION_TAGS = {
+    "shape": frozenset({"circle", "rectangle", "polygon"}),
+    "world": frozenset({"inline", "ref"}),
+}
 
 
 def field_loc(loc: Sequence[str | int]) -> list[str | int]:
     """The path of a field in the request, from a pydantic error ``loc``: pydantic puts
-    the tag of a tagged union into the path (``shape.circle.radius``); the request has
-    no such key (``shape.radius``), so the tag is dropped."""
+    the tag of a tagged union into the path (``shape.circle.radius``,
+    ``world.inline.obstacles``); the request has no such key (``shape.radius``), so the
+    tag is dropped."""
     out: list[str | int] = []
     for part in loc:
-        if part in _SHAPE_TAGS and out and out[-1] == "shape":
+        if out and isinstance(out[-1], str) and part in _UNION_TAGS.get(out[-1], ()):
             continue
         out.append(part)
     return out
@@ -151,9 +157,47 @@ class Sensor(_Model):
 
 
 class MonteCarlo(_Model):
+    """``samples`` whole trajectories; every random stream (initial state, parameters,
+    control and process noise, each obstacle and grid by its id) is derived from
+    ``seed``, so the same seed gives the same numbers, and candidates evaluated with
+    one seed share their noise (common random numbers)."""
+
     # strict: true/false are not sample counts or seeds
     samples: int = Field(gt=0, strict=True)
     seed: int | None = Field(default=None, ge=0, lt=2**63, strict=True)
+
+
+class World(_Model):
+    """Obstacles and occupancy grids: what a robot may collide with."""
+
+    obstacles: list[Obstacle] = Field(default_factory=list)
+    grids: list[Grid] = Field(default_factory=list)
+
+
+class WorldRef(_Model):
+    """A world stored with ``POST /v1/worlds``, by the ``ref`` it answered."""
+
+    ref: str = Field(min_length=1, max_length=200)
+
+
+def _world_kind(value: object) -> str:
+    if isinstance(value, WorldRef) or (isinstance(value, dict) and "ref" in value):
+        return "ref"
+    return "inline"
+
+
+#: A world given inline or by the ref of a stored one.
+WorldSpec = Annotated[
+    Annotated[World, Tag("inline")] | Annotated[WorldRef, Tag("ref")],
+    Discriminator(_world_kind),
+]
+
+
+def world_ref(world: World) -> str:
+    """The content hash of a world: the same obstacles and grids, the same ref, however
+    the JSON was written (key order, 1 or 1.0, defaults given or left out)."""
+    canonical = world.model_dump_json(exclude_unset=False).encode()
+    return "sha256:" + hashlib.sha256(canonical).hexdigest()
 
 
 class PropagateRequest(_Model):
@@ -163,9 +207,36 @@ class PropagateRequest(_Model):
 
 
 class RiskRequest(PropagateRequest):
+    """``obstacles`` and ``grids`` inline, or ``world`` (inline or a stored ``ref``)
+    instead of them."""
+
     obstacles: list[Obstacle] = Field(default_factory=list)
     grids: list[Grid] = Field(default_factory=list)
+    world: WorldSpec | None = None
     monte_carlo: MonteCarlo | None = None
+
+
+class Candidate(_Model):
+    """One candidate trajectory of a batch: its ``controls`` (T x m), and a ``robot``
+    replacing the batch's default robot."""
+
+    id: str = Field(min_length=1)
+    controls: Matrix
+    robot: Robot | None = None
+
+
+class BatchRequest(_Model):
+    """Many candidates against one world. Candidate k's numbers equal, bit for bit,
+    those of a /v1/risk request with the same robot, controls, world, sensors and seed.
+    ``detail``: ``full`` (each result as a /v1/risk response) or ``summary`` (the
+    trajectory probabilities and each object's peak per-step probability)."""
+
+    world: WorldSpec = Field(default_factory=World)
+    robot: Robot | None = None
+    candidates: list[Candidate] = Field(min_length=1)
+    sensors: list[Sensor] = Field(default_factory=list)
+    monte_carlo: MonteCarlo | None = None
+    detail: Literal["full", "summary"] = "full"
 
 
 # -------------------------------------------------------------------------- responses
@@ -256,6 +327,58 @@ class RiskResponse(PropagateResponse):
     grids: list[GridRisk]
     trajectory: TrajectoryRisk
     monte_carlo: MonteCarloOut | None = None
+
+
+class Peak(_Model):
+    """The largest per-state collision probability of one object, with its time (s):
+    the analytic value (of ``analytic_kind``) and the Monte Carlo fraction with its
+    Wilson 95% interval, each at its own peak."""
+
+    analytic: float
+    analytic_kind: AnalyticKind
+    analytic_time: float
+    monte_carlo: float | None = None
+    monte_carlo_ci95: Interval | None = None
+    monte_carlo_time: float | None = None
+
+
+class ObjectPeak(_Model):
+    id: str
+    object: Literal["obstacle", "grid"]
+    peak: Peak
+
+
+class CandidateRisk(RiskResponse):
+    """A batch result with ``detail: full``: the candidate's id and a /v1/risk response."""
+
+    detail: Literal["full"] = "full"
+    id: str
+    peaks: list[ObjectPeak]
+
+
+class CandidateSummary(_Model):
+    """A batch result with ``detail: summary``."""
+
+    detail: Literal["summary"] = "summary"
+    id: str
+    trajectory: TrajectoryRisk
+    peaks: list[ObjectPeak]
+    monte_carlo: MonteCarloOut | None = None
+
+
+class BatchResponse(_Model):
+    """One result per candidate, in request order."""
+
+    results: list[Annotated[CandidateRisk | CandidateSummary, Field(discriminator="detail")]]
+
+
+class WorldStored(_Model):
+    """Answer of ``POST /v1/worlds``: the world's content hash, to send as
+    ``{"world": {"ref": ...}}``."""
+
+    ref: str
+    obstacles: int
+    grids: int
 
 
 class ModelInfo(_Model):

@@ -8,7 +8,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from occrisk_service.api.app import create_app
-from occrisk_service.api.settings import Settings
+from occrisk_service.service.settings import Settings
 
 
 def lab_request() -> dict:
@@ -68,5 +68,6 @@ def client() -> TestClient:
     return TestClient(create_app(Settings()), raise_server_exceptions=False)
 
 
-def small_limits_client(**limits: int) -> TestClient:
-    return TestClient(create_app(Settings(**limits)), raise_server_exceptions=False)
+def client_with(**settings: float) -> TestClient:
+    """A test client of an app with these settings (the rest default)."""
+    return TestClient(create_app(Settings(**settings)), raise_server_exceptions=False)

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from occrisk_service.api import convert
 from occrisk_service.engine import risk
+from occrisk_service.service import convert
 
-from .conftest import small_limits_client
+from .conftest import client_with
 
 
 def set_path(body: dict, path: tuple, value) -> None:
@@ -240,8 +240,6 @@ LIMITS = {
     "max_samples": 1000,
     "max_steps": 10,
     "max_grid_cells": 100,
-    "max_collision_checks": 100_000,
-    "max_sample_states": 50_000,
     "max_objects": 1,
     "max_landmarks": 0,
 }
@@ -255,7 +253,7 @@ def test_over_limit_is_413_before_any_heavy_work(request_body, monkeypatch, limi
     for name in ("assess", "predict"):
         monkeypatch.setattr(risk, name, refuse)
     monkeypatch.setattr(convert, "robot_of", refuse)
-    client = small_limits_client(**{limit: maximum})
+    client = client_with(**{limit: maximum})
     request_body["monte_carlo"]["samples"] = 5000
     status, body = _post(client, request_body)
     assert status == 413, body
@@ -263,34 +261,49 @@ def test_over_limit_is_413_before_any_heavy_work(request_body, monkeypatch, limi
     assert limit in body["detail"][0]["msg"]
 
 
-def test_fcl_budget_is_checked_before_fcl_runs(request_body, monkeypatch):
+def test_convex_polygon_pairs_need_no_fcl(request_body, monkeypatch):
     from occrisk_service.engine import fcl_adapter
 
     def refuse(*args, **kwargs):
-        raise AssertionError("FCL ran although the request is over its budget")
+        raise AssertionError("FCL ran although the exact vectorized tests settle convex pairs")
 
     monkeypatch.setattr(fcl_adapter, "collide_posed", refuse)
-    # Two polygons: pairs between the circle pre-tests need FCL.
     request_body["obstacles"][0]["shape"] = {"type": "rectangle", "length": 0.6, "width": 0.4}
     request_body["robot"]["shape"] = {"type": "rectangle", "length": 0.4, "width": 0.3}
-    status, body = _post(small_limits_client(max_fcl_queries=10), request_body)
-    assert status == 413, body
-    assert body["detail"][0]["loc"] == ["body", "max_fcl_queries"]
+    status, body = _post(client_with(), request_body)
+    assert status == 200, body
+    assert body["monte_carlo"]["fcl_queries"] == 0
 
 
-def test_grid_work_over_limit_is_413_before_the_engine_runs(request_body, monkeypatch):
+@pytest.mark.parametrize(
+    ("change", "term"),
+    [
+        ({"radius": 5.0}, "grid_cell_tests"),  # a big footprint on a 0.2 m grid
+        ({"samples": 100_000}, "sample_states"),
+    ],
+)
+def test_work_over_the_cost_model_is_413_before_the_engine_runs(
+    request_body, monkeypatch, change, term
+):
     def refuse(*args, **kwargs):
         raise AssertionError("the engine ran although the request is over a limit")
 
     monkeypatch.setattr(risk, "assess", refuse)
-    request_body["robot"]["shape"]["radius"] = 5.0  # a big footprint on a 0.2 m grid
-    status, body = _post(small_limits_client(max_grid_work=10_000_000), request_body)
+    if "radius" in change:
+        request_body["robot"]["shape"]["radius"] = change["radius"]
+    else:
+        request_body["monte_carlo"]["samples"] = change["samples"]
+        request_body["controls"] = request_body["controls"] * 50  # 1000 steps
+        request_body["grids"] = []
+    status, body = _post(client_with(max_work_seconds=1.0), request_body)
     assert status == 413, body
-    assert body["detail"][0]["loc"] == ["body", "max_grid_work"]
+    item = body["detail"][0]
+    assert item["loc"] == ["body", "max_work_seconds"]
+    assert f"dominant term {term}" in item["msg"], item["msg"]
 
 
 def test_body_over_size_limit_is_413():
-    client = small_limits_client(max_body_bytes=1000)
+    client = client_with(max_body_bytes=1000)
     response = client.post("/v1/risk", content=b"[" + b"0," * 2000 + b"0]")
     assert response.status_code == 413
     assert "max_body_bytes" in response.json()["detail"][0]["msg"]

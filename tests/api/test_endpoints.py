@@ -154,9 +154,14 @@ def test_an_in_process_app_reports_monte_carlo_progress(request_body):
     from fastapi.testclient import TestClient
 
     from occrisk_service.api.app import create_app
+    from occrisk_service.engine.risk import chunk_samples
 
     seen: list[float] = []
     client = TestClient(create_app(progress=seen.append))
+    request_body["monte_carlo"]["samples"] = samples = 20_000
     assert client.post("/v1/risk", json=request_body).status_code == 200
-    # Sampling, then the obstacle, then the grid: three equal units of work.
-    assert seen == pytest.approx([1 / 3, 2 / 3, 1.0])
+    # One report per chunk of samples, the last at 1.
+    size = chunk_samples(len(request_body["controls"]))
+    expected = [min(samples, stop) / samples for stop in range(size, samples + size, size)]
+    assert seen == pytest.approx(expected)
+    assert len(seen) > 1

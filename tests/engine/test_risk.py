@@ -1,18 +1,15 @@
 """Collision probabilities end to end in the engine: Monte Carlo against exact
-analytic values, FCL against the vectorized pre-test, static-world semantics."""
+analytic values, static-world semantics (the sampled-pose collision tests themselves,
+against FCL: test_geometry.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
 
 from occrisk_service.engine import risk
-from occrisk_service.engine.gaussian import sample_normal
 from occrisk_service.engine.motion import PointModel, Unicycle
-from occrisk_service.engine.obstacles import Obstacle, sampled_collisions, signed_distance
-from occrisk_service.engine.sampling import sample_trajectories
+from occrisk_service.engine.obstacles import Obstacle
 from occrisk_service.engine.shapes import Circle, Polygon, rectangle
 
 from ..conftest import assert_within_se, uncertainty
@@ -37,7 +34,7 @@ def test_monte_carlo_matches_exact_analytic_for_a_linear_model():
     controls = np.tile([1.0, 0.0], (20, 1))
     n = 20_000
     report = risk.assess(
-        robot, controls, obstacles=[obstacle], monte_carlo=risk.MonteCarloOptions(n, 3)
+        robot, controls, world=risk.World((obstacle,)), monte_carlo=risk.MonteCarloOptions(n, 3)
     )
     p = report.obstacles[0].p_collision
     assert p.analytic_kind == "exact" and report.belief.exact
@@ -59,7 +56,7 @@ def test_static_obstacle_and_still_robot_trajectory_equals_single_state_probabil
     controls = np.zeros((30, 2))
     n = 20_000
     report = risk.assess(
-        robot, controls, obstacles=[obstacle], monte_carlo=risk.MonteCarloOptions(n, 5)
+        robot, controls, world=risk.World((obstacle,)), monte_carlo=risk.MonteCarloOptions(n, 5)
     )
     p = report.obstacles[0].p_collision
     single = float(p.analytic[0])
@@ -81,34 +78,6 @@ SHAPES = {
 }
 
 
-@pytest.mark.parametrize("robot_shape", ["rectangle", "triangle", "circle"])
-@pytest.mark.parametrize("obstacle_shape", list(SHAPES))
-def test_fcl_and_vectorized_pretest_agree_on_every_sample(robot_shape, obstacle_shape):
-    model = Unicycle(dt=0.1)
-    unc = uncertainty(
-        3,
-        2,
-        cov0=np.diag([0.05, 0.05, 0.3]),
-        process_noise=np.diag([1e-3, 1e-3, 0.02]),
-        parameter_mean=np.ones(2),
-        parameter_cov=np.zeros((2, 2)),
-    )
-    controls = np.tile([1.0, 0.5], (10, 1))
-    states, _ = sample_trajectories(model, unc, controls, 300, np.random.default_rng(4))
-    obstacle = Obstacle("o", SHAPES[obstacle_shape], np.array([0.5, 0.2]), np.diag([0.05, 0.05]))
-    centres = sample_normal(obstacle.mean, obstacle.cov, 300, np.random.default_rng(5))
-    shape = SHAPES[robot_shape]
-    fast, queries = sampled_collisions(shape, states, obstacle, centres, pretest=True)
-    slow, all_queries = sampled_collisions(shape, states, obstacle, centres, pretest=False)
-    assert all_queries == states.shape[0] * states.shape[1]
-    np.testing.assert_array_equal(fast, slow)
-    # The sample is informative: collisions and misses, and, between two polygons, some
-    # ambiguous pairs that only FCL could settle (a circle against anything is exact).
-    assert 0.05 < fast.mean() < 0.95
-    if "circle" not in (robot_shape, obstacle_shape):
-        assert queries > 0
-
-
 @pytest.mark.parametrize("obstacle_shape", ["rectangle", "triangle"])
 def test_bounding_circle_bounds_contain_the_monte_carlo_estimate(obstacle_shape):
     model = Unicycle(dt=0.1)
@@ -126,7 +95,7 @@ def test_bounding_circle_bounds_contain_the_monte_carlo_estimate(obstacle_shape)
     report = risk.assess(
         robot,
         np.tile([1.0, 0.3], (20, 1)),
-        obstacles=[obstacle],
+        world=risk.World((obstacle,)),
         monte_carlo=risk.MonteCarloOptions(n, 6),
     )
     p = report.obstacles[0].p_collision
@@ -161,7 +130,7 @@ def test_non_turning_robot_region_integrals_match_monte_carlo(robot_shape, obsta
     report = risk.assess(
         robot,
         np.tile([1.0, 0.0], (20, 1)),
-        obstacles=[obstacle],
+        world=risk.World((obstacle,)),
         monte_carlo=risk.MonteCarloOptions(n, 8),
     )
     p = report.obstacles[0].p_collision
@@ -200,8 +169,7 @@ def test_trajectory_bounds_bracket_monte_carlo_with_grids_and_label_linearizatio
     report = risk.assess(
         robot,
         np.tile([0.8, 0.0], (5, 1)),
-        obstacles=[obstacle],
-        grids=[grid],
+        world=risk.World((obstacle,), (grid,)),
         monte_carlo=risk.MonteCarloOptions(n, 9),
     )
     t = report.trajectory
@@ -214,23 +182,3 @@ def test_trajectory_bounds_bracket_monte_carlo_with_grids_and_label_linearizatio
     methods += [report.grids[0].p_collision.analytic_method, t.upper_bound_method]
     assert all("linearized" in m for m in methods)
     assert "allowance" in t.upper_bound_method
-
-
-@given(
-    st.floats(-1.0, 1.0),
-    st.floats(-1.0, 1.0),
-    st.sampled_from([k for k in SHAPES if k != "circle"]),
-)
-def test_signed_distance_against_dense_boundary_sampling(x, y, name):
-    polygon = SHAPES[name]
-    assert isinstance(polygon, Polygon)
-    v = polygon.vertices
-    t = np.linspace(0.0, 1.0, 2001)[:, None]
-    boundary = np.concatenate(
-        [a + t * (b - a) for a, b in zip(v, np.roll(v, -1, axis=0), strict=True)]
-    )
-    point = np.array([x, y])
-    nearest = np.min(np.linalg.norm(boundary - point, axis=1))
-    inside = np.all(np.einsum("kj,kj->k", point - v, polygon.edge_normals) <= 0)
-    d = float(signed_distance(point, polygon))
-    assert d == pytest.approx(-nearest if inside else nearest, abs=1e-3)

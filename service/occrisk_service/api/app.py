@@ -7,10 +7,11 @@ from collections.abc import Callable
 from fastapi import FastAPI
 
 from .. import __version__
+from ..service.evaluate import RiskService
+from ..service.settings import Settings
 from .body_limit import BodySizeLimit
 from .errors import install_error_handlers
-from .routers import meta, risk
-from .settings import Settings
+from .routers import meta, risk, worlds
 
 
 def create_app(
@@ -32,10 +33,10 @@ def create_app(
         version=__version__,
         summary="Collision risk of candidate robot trajectories under uncertainty.",
     )
-    app.state.settings = settings
-    app.state.progress = progress
+    app.state.service = RiskService(settings, progress=progress)
     install_error_handlers(app)
     app.include_router(risk.router)
+    app.include_router(worlds.router)
     app.include_router(meta.router)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     return app

@@ -31,10 +31,39 @@ class InvalidInputError(OccriskError, ValueError):
 
 
 class LimitExceededError(OccriskError):
-    """A request asks for more work than the configured limit allows."""
+    """A request asks for more work than the configured limit allows.
 
-    def __init__(self, limit: str, value: float, maximum: float) -> None:
-        super().__init__(f"{limit} = {value} exceeds the configured maximum {maximum}")
+    Parameters
+    ----------
+    limit : str
+        The setting's name, e.g. ``"max_samples"``.
+    value, maximum : float
+        What the request asks for and what the setting allows.
+    detail : str, optional
+        What makes up ``value`` (e.g. the cost model's dominant term).
+    """
+
+    def __init__(self, limit: str, value: float, maximum: float, detail: str = "") -> None:
+        message = f"{limit} = {_number(value)} exceeds the configured maximum {_number(maximum)}"
+        super().__init__(f"{message}; {detail}" if detail else message)
         self.limit = limit
         self.value = value
         self.maximum = maximum
+
+
+class WorldNotFoundError(OccriskError):
+    """A world ``ref`` the service does not hold (never stored, or evicted)."""
+
+    def __init__(self, ref: str) -> None:
+        super().__init__(
+            f"unknown world ref {ref!r}: never stored or evicted from the cache; "
+            "POST the world to /v1/worlds again (the Python client does this itself)"
+        )
+        self.ref = ref
+
+
+def _number(x: float) -> str:
+    """An integer as is, up to 15 digits; anything else with 4 significant digits."""
+    if float(x).is_integer() and abs(x) < 1e15:
+        return str(int(x))
+    return f"{x:.4g}"

@@ -11,7 +11,7 @@ import fcl
 import numpy as np
 from numpy.typing import NDArray
 
-from .shapes import Circle, Shape
+from .shapes import Circle, Polygon, Shape
 
 FloatArray = NDArray[np.float64]
 _HEIGHT = 1.0
@@ -38,6 +38,17 @@ def _transform(pose: FloatArray) -> fcl.Transform:
     return fcl.Transform(rotation, np.array([pose[0], pose[1], 0.0]))
 
 
+def _solver(shape_a: Shape, shape_b: Shape) -> fcl.GJKSolverType:
+    # Measured against exact signed separations (tests/engine/test_geometry.py): between
+    # two convex prisms the default libccd solver reports overlaps up to ~1% of their
+    # size apart (6 mm seen), FCL's own GJK only within its 1e-6 m tolerance; with a
+    # cylinder involved FCL's own GJK misses overlaps up to ~3e-5 of the size deep,
+    # libccd only within ~1e-6 m.
+    if isinstance(shape_a, Polygon) and isinstance(shape_b, Polygon):
+        return fcl.GJKSolverType.GST_INDEP
+    return fcl.GJKSolverType.GST_LIBCCD
+
+
 def collide_posed(
     shape_a: Shape, poses_a: FloatArray, shape_b: Shape, poses_b: FloatArray
 ) -> NDArray[np.bool_]:
@@ -53,9 +64,11 @@ def collide_posed(
     Returns
     -------
     array (K,) of bool
-        FCL's verdict per query. FCL reports overlaps; at exact contact (and within
-        ~1e-8 m of it) it may say no. The vectorized pre-test, which decides every
-        pair it can, counts contact as collision.
+        FCL's verdict per query, the reference of the exact vectorized tests
+        (:func:`geometry.sampled_collisions_fcl`). Within ~1e-6 m of contact it may
+        go either way (it reports overlaps; the vectorized tests count contact as
+        collision). The GJK solver is chosen per shape pair (see ``_solver``): the
+        default one is off by up to ~1% of the size for two polygons.
     """
     poses_a = np.asarray(poses_a, dtype=float)
     poses_b = np.asarray(poses_b, dtype=float)
@@ -65,7 +78,7 @@ def collide_posed(
         )
     obj_a = fcl.CollisionObject(_geometry(shape_a), fcl.Transform())
     obj_b = fcl.CollisionObject(_geometry(shape_b), fcl.Transform())
-    request = fcl.CollisionRequest()
+    request = fcl.CollisionRequest(gjk_solver_type=_solver(shape_a, shape_b))
     out = np.empty(poses_a.shape[0], dtype=bool)
     for k in range(poses_a.shape[0]):
         obj_a.setTransform(_transform(poses_a[k]))

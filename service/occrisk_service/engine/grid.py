@@ -59,7 +59,7 @@ from scipy.stats import norm, qmc
 
 from .errors import InvalidInputError
 from .gaussian import as_covariances
-from .shapes import Circle, Polygon, Shape, posed_vertices
+from .shapes import Circle, Polygon, Shape, bounding_radius, posed_vertices
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -151,6 +151,7 @@ class OccupancyGrid:
     log_survival: FloatArray = field(init=False, repr=False)
     _p_pad: FloatArray = field(init=False, repr=False)
     _log_pad: FloatArray = field(init=False, repr=False)
+    _occupied_sum: NDArray[np.int32] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         origin = _as_float_array(self.origin, ("origin",)).copy()  # never freeze the caller's
@@ -194,6 +195,12 @@ class OccupancyGrid:
         object.__setattr__(self, "log_survival", log_s)
         object.__setattr__(self, "_p_pad", p_pad)
         object.__setattr__(self, "_log_pad", log_pad)
+        # Summed-area table of the cells with p > 0: a window of cells holds none exactly
+        # when its sum is 0, which settles poses in free space without touching a cell.
+        occupied = np.zeros((height + 1, width + 1), dtype=np.int32)
+        np.cumsum(np.cumsum(p > 0, axis=0, dtype=np.int32), axis=1, out=occupied[1:, 1:])
+        occupied.setflags(write=False)
+        object.__setattr__(self, "_occupied_sum", occupied)
 
     @classmethod
     def from_ros(
@@ -280,6 +287,7 @@ class _Footprint:
     """Precomputed footprint data for one (shape, resolution)."""
 
     m: int  # candidate window side (cells)
+    reach: float  # the footprint lies within this distance (m) of its pose
     radius: float  # circle radius; 0 for polygons
     polygon: Polygon | None  # body frame
     normals: FloatArray | None  # (E, 2) body frame outward unit normals
@@ -290,14 +298,14 @@ def _footprint(shape: Shape, h: float) -> _Footprint:
     if isinstance(shape, Circle):
         diameter = 2.0 * shape.radius
         m = int(np.floor(diameter / h * (1.0 + 1e-12))) + 2
-        return _Footprint(m, float(shape.radius), None, None, None)
+        return _Footprint(m, float(shape.radius), float(shape.radius), None, None, None)
     if isinstance(shape, Polygon):
         v = shape.vertices
         diameter = float(np.max(np.linalg.norm(v[:, None, :] - v[None, :, :], axis=-1)))
         m = int(np.floor(diameter / h * (1.0 + 1e-12))) + 2
         n = shape.edge_normals
         support = np.einsum("kj,kj->k", n, v)  # edge k's own vertices attain the maximum
-        return _Footprint(m, 0.0, shape, n, support)
+        return _Footprint(m, bounding_radius(shape), 0.0, shape, n, support)
     raise InvalidInputError("shape must be a Circle or a Polygon", ("shape",))
 
 
@@ -392,15 +400,54 @@ def _chunk_size(fp: _Footprint) -> int:
     return max(1, _CHUNK_ELEMENTS // (fp.m * fp.m))
 
 
+Rows = slice | IntArray
+
+
 def _iter_overlap(
-    grid: OccupancyGrid, fp: _Footprint, poses: FloatArray
-) -> Iterator[tuple[slice, IntArray]]:
-    """Yield ``(slice, cells (n, K))`` over chunks of poses (N, 3)."""
+    grid: OccupancyGrid, fp: _Footprint, poses: FloatArray, *, occupied_only: bool = False
+) -> Iterator[tuple[Rows, IntArray]]:
+    """Yield ``(rows, cells (len(rows), K))`` over chunks of poses (N, 3).
+
+    With ``occupied_only`` the poses whose footprint cannot reach a cell with p > 0
+    are left out (their collision probability is exactly 0): ``rows`` then indexes
+    the poses that remain.
+    """
     step = _chunk_size(fp)
+    if occupied_only:
+        near = np.flatnonzero(_reaches_occupied(grid, fp, poses))
+        for start in range(0, near.size, step):
+            rows = near[start : start + step]
+            yield rows, _overlap_chunk(grid, fp, poses[rows, :2], poses[rows, 2])
+        return
     for start in range(0, len(poses), step):
         sl = slice(start, min(start + step, len(poses)))
         chunk = poses[sl]
         yield sl, _overlap_chunk(grid, fp, chunk[:, :2], chunk[:, 2])
+
+
+def _row_indices(rows: Rows) -> IntArray:
+    if isinstance(rows, slice):
+        return np.arange(rows.start, rows.stop, dtype=np.int64)
+    return rows
+
+
+def _reaches_occupied(grid: OccupancyGrid, fp: _Footprint, poses: FloatArray) -> BoolArray:
+    """Whether the square of half-side ``fp.reach`` about each pose (it holds the
+    footprint at any heading) meets a cell with p > 0: a superset of the poses that
+    overlap one, from the summed-area table in O(1) per pose."""
+    h = grid.resolution
+    ranges = []
+    for axis, cells in ((0, grid.width), (1, grid.height)):
+        low = (poses[:, axis] - fp.reach - grid.origin[axis]) / h
+        high = (poses[:, axis] + fp.reach - grid.origin[axis]) / h
+        # One cell of margin on each side absorbs the rounding of the divisions.
+        first = np.clip(np.floor(low) - 1, 0, cells).astype(np.int64)
+        last = np.clip(np.floor(high) + 2, 0, cells).astype(np.int64)  # exclusive
+        ranges.append((first, last))
+    (i0, i1), (j0, j1) = ranges
+    s = grid._occupied_sum
+    count = s[j1, i1] - s[j0, i1] - s[j1, i0] + s[j0, i0]
+    return count > 0
 
 
 def overlapped_cells(grid: OccupancyGrid, shape: Shape, poses: ArrayLike) -> IntArray:
@@ -457,9 +504,9 @@ def p_collision_given_pose(grid: OccupancyGrid, shape: Shape, poses: ArrayLike) 
 
 
 def _p_given_pose(grid: OccupancyGrid, fp: _Footprint, poses: FloatArray) -> FloatArray:
-    out = np.empty(len(poses))
-    for sl, cells in _iter_overlap(grid, fp, poses):
-        out[sl] = 0.0 - np.expm1(grid._log_pad[cells].sum(axis=1))
+    out = np.zeros(len(poses))
+    for rows, cells in _iter_overlap(grid, fp, poses, occupied_only=True):
+        out[rows] = 0.0 - np.expm1(grid._log_pad[cells].sum(axis=1))
     return out
 
 
@@ -610,7 +657,7 @@ def p_collision_gaussian(
     for start in range(0, spread.size, steps_per_chunk):
         ts = spread[start : start + steps_per_chunk]
         x = pose_mean[ts][:, None, :] + np.zeros((1, n, 3))  # (t', n, 3)
-        x[..., :d] += np.einsum("tij,kj->tki", root[start : start + len(ts)], z)
+        x[..., :d] += z @ root[start : start + len(ts)].transpose(0, 2, 1)  # S_t z_k
         p = _p_given_pose(grid, fp, x.reshape(len(ts) * n, 3))
         out[ts] = p.reshape(len(ts), n).mean(axis=1)
     return out
@@ -671,7 +718,7 @@ def cell_uniforms(seed: int, samples: ArrayLike, cells: ArrayLike) -> FloatArray
 
 
 def sample_grid_collisions(
-    grid: OccupancyGrid, shape: Shape, poses: ArrayLike, seed: int
+    grid: OccupancyGrid, shape: Shape, poses: ArrayLike, seed: int, first_sample: int = 0
 ) -> BoolArray:
     """Monte Carlo collision indicators with each cell drawn once per sampled trajectory.
 
@@ -684,6 +731,9 @@ def sample_grid_collisions(
         t = 0..T (heading 0 with two columns).
     seed : int
         In [0, 2**64). Same seed -> identical output.
+    first_sample : int
+        Index of the world sample of row 0 (a chunk of a larger run): row r draws the
+        cells of world sample ``first_sample + r``.
 
     Returns
     -------
@@ -701,14 +751,16 @@ def sample_grid_collisions(
     _check_shape(shape)
     p = _poses(poses, ("poses",), ndim=3)
     key = _seed_key(_seed(seed))
+    if isinstance(first_sample, bool) or not isinstance(first_sample, int) or first_sample < 0:
+        raise InvalidInputError("first_sample must be an integer >= 0", ("first_sample",))
     n, t1 = p.shape[:2]
     flat = p.reshape(n * t1, 3)
     fp = _footprint(shape, grid.resolution)
-    out = np.empty(n * t1, dtype=bool)
-    for sl, cells in _iter_overlap(grid, fp, flat):
-        sample = np.arange(sl.start, sl.stop, dtype=np.int64)[:, None] // t1
+    out = np.zeros(n * t1, dtype=bool)
+    for rows, cells in _iter_overlap(grid, fp, flat, occupied_only=True):
+        sample = first_sample + _row_indices(rows)[:, None] // t1
         # Padding (-1) reads p = 0 and is never occupied; p = 1 is always (u < 1).
-        out[sl] = (_uniforms(key, sample, cells) < grid._p_pad[cells]).any(axis=1)
+        out[rows] = (_uniforms(key, sample, cells) < grid._p_pad[cells]).any(axis=1)
     return out.reshape(n, t1)
 
 

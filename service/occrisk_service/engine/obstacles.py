@@ -14,9 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from . import fcl_adapter
 from .disc import p_disc
-from .errors import LimitExceededError
 from .region import minkowski_sum, p_convex_polygon, p_rounded_polygon_bounds
 from .shapes import Circle, Polygon, Shape, bounding_radius, inscribed_radius
 
@@ -71,58 +69,6 @@ class AnalyticCollision:
     kind: str
     method: str
     lower_bound: FloatArray | None
-
-
-def signed_distance(points: FloatArray, shape: Shape) -> FloatArray:
-    """Signed distance (m) from ``points`` (..., 2), in the shape's body frame, to
-    ``shape``: positive outside, negative inside. A disc of radius rho about a point
-    meets the shape exactly when the distance is <= rho."""
-    if isinstance(shape, Circle):
-        return np.linalg.norm(points, axis=-1) - shape.radius
-    v, normals = shape.vertices, shape.edge_normals
-    rel = points[..., None, :] - v  # (..., K, 2)
-    inside_depth = np.max(np.einsum("...kj,kj->...k", rel, normals), axis=-1)
-    # Outside: the nearest point of the boundary lies on some edge v_k -> v_k+1.
-    edges = np.roll(v, -1, axis=0) - v
-    along, length2 = np.einsum("...kj,kj->...k", rel, edges), np.sum(edges**2, axis=1)
-    # An edge too short to square (1e-160 m) is a point: its nearest point is its start.
-    t = np.clip(np.divide(along, length2, out=np.zeros_like(along), where=length2 > 0), 0, 1)
-    gap = np.linalg.norm(rel - t[..., None] * edges, axis=-1).min(axis=-1)
-    return np.where(inside_depth <= 0, inside_depth, gap)
-
-
-def _circle_pretest(
-    robot_shape: Shape, robot_poses: FloatArray, obstacle_shape: Shape, centres: FloatArray
-) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
-    """Sure hits and sure misses from each shape's bounding and inscribed circles against
-    the other shape's exact outline (exact when either shape is a circle).
-
-    The robot lies inside its bounding disc about its pose and contains its inscribed
-    disc (when it contains its own origin), whatever its heading; the same holds for the
-    obstacle about its centre. A bounding disc that misses the other shape is a sure
-    miss; an inscribed disc that meets it is a sure hit.
-    """
-    robot_rel = robot_poses[..., :2] - centres[:, None, :]  # obstacle frame = world axes
-    c, s = np.cos(robot_poses[..., 2]), np.sin(robot_poses[..., 2])
-    # The obstacle centre in the robot's body frame: R(-heading) (c - p).
-    obstacle_rel = np.stack(
-        [
-            -c * robot_rel[..., 0] - s * robot_rel[..., 1],
-            s * robot_rel[..., 0] - c * robot_rel[..., 1],
-        ],
-        axis=-1,
-    )
-    d_robot = signed_distance(robot_rel, obstacle_shape)
-    d_obstacle = signed_distance(obstacle_rel, robot_shape)
-    misses = (d_robot > bounding_radius(robot_shape)) | (
-        d_obstacle > bounding_radius(obstacle_shape)
-    )
-    hits = np.zeros_like(misses)
-    for distance, shape in ((d_robot, robot_shape), (d_obstacle, obstacle_shape)):
-        inner = inscribed_radius(shape)
-        if inner > 0:
-            hits |= distance <= inner
-    return hits, misses
 
 
 def relative_position(
@@ -211,53 +157,3 @@ def analytic_collision(
     if inner > 0:
         lower, _ = p_rounded_polygon_bounds(relative_mean, relative_cov, obs.vertices, inner)
     return AnalyticCollision(upper, "upper_bound", TURNING_POLYGON_METHOD, lower)
-
-
-def sampled_collisions(
-    robot_shape: Shape,
-    robot_poses: FloatArray,
-    obstacle: Obstacle,
-    centres: FloatArray,
-    *,
-    pretest: bool = True,
-    max_fcl_queries: int | None = None,
-) -> tuple[NDArray[np.bool_], int]:
-    """Collision indicators of sampled trajectories with one sampled obstacle each.
-
-    Parameters
-    ----------
-    robot_shape : Shape
-    robot_poses : array (N, T+1, 3)
-        Sampled poses (x, y, heading).
-    obstacle : Obstacle
-    centres : array (N, 2)
-        The obstacle centre of each sampled trajectory (drawn once per trajectory).
-    pretest : bool
-        Settle clear-cut samples with bounding/inscribed circles (vectorized) and send
-        only the ambiguous ones to FCL. ``False`` sends every sample to FCL.
-    max_fcl_queries : int, optional
-        Refuse (LimitExceededError) before calling FCL if more pairs need it.
-
-    Returns
-    -------
-    hits : array (N, T+1) of bool
-    fcl_queries : int
-        How many (sample, step) pairs FCL decided.
-    """
-    n, steps = robot_poses.shape[:2]
-    if pretest:
-        hits, misses = _circle_pretest(robot_shape, robot_poses, obstacle.shape, centres)
-        ambiguous = ~(hits ^ misses)  # neither, or (at a rounding tie) both
-        hits &= ~ambiguous
-    else:
-        hits = np.zeros((n, steps), dtype=bool)
-        ambiguous = np.ones((n, steps), dtype=bool)
-    sample_idx, step_idx = np.nonzero(ambiguous)
-    if max_fcl_queries is not None and sample_idx.size > max_fcl_queries:
-        raise LimitExceededError("max_fcl_queries", int(sample_idx.size), max_fcl_queries)
-    if sample_idx.size:
-        obstacle_poses = np.column_stack([centres[sample_idx], np.zeros(sample_idx.size)])
-        hits[sample_idx, step_idx] = fcl_adapter.collide_posed(
-            robot_shape, robot_poses[sample_idx, step_idx], obstacle.shape, obstacle_poses
-        )
-    return hits, int(sample_idx.size)

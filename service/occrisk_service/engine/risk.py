@@ -25,17 +25,19 @@ from numpy.typing import NDArray
 
 from . import grid as grid_mod
 from .errors import InvalidInputError
-from .gaussian import sample_normal
+from .gaussian import covariance_factor
+from .geometry import PosedRobot, sampled_collisions
 from .intervals import wilson_interval
 from .motion import MotionModel
-from .obstacles import Obstacle, analytic_collision, relative_position, sampled_collisions
+from .obstacles import Obstacle, analytic_collision, relative_position
 from .propagation import Belief, Uncertainty, propagate
-from .sampling import sample_moments, sample_trajectories
+from .sampling import MomentAccumulator, StreamDraws, simulate
 from .sensors import RangeBearingSensor, range_bearing
 from .shapes import Circle, Shape
+from .streams import BLOCK_SAMPLES, OBSTACLE, Streams
 
 FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
+IntArray = NDArray[np.int64]
 
 UNION_BOUND_METHOD = (
     "union bound: min(1, sum over states and objects of the per-step analytic "
@@ -86,7 +88,8 @@ class Sensor:
 
 @dataclass(frozen=True)
 class MonteCarloOptions:
-    """``samples`` trajectories drawn from ``numpy.random.default_rng(seed)``."""
+    """``samples`` trajectories, every random stream derived from ``seed``
+    (:class:`streams.Streams`)."""
 
     samples: int
     seed: int
@@ -253,21 +256,109 @@ def poses_of(robot: Robot, states: FloatArray) -> FloatArray:
     return np.concatenate([states[..., :2], heading[..., None]], axis=-1)
 
 
-def _monte_carlo_series(hits: BoolArray) -> tuple[FloatArray, FloatArray]:
-    counts = hits.sum(axis=0)
-    return counts / hits.shape[0], wilson_interval(counts, hits.shape[0])
+@dataclass(frozen=True, eq=False)
+class World:
+    """What the robot may collide with: Gaussian obstacles and occupancy grids."""
+
+    obstacles: tuple[Obstacle, ...] = ()
+    grids: tuple[Grid, ...] = ()
+
+
+#: Sample-states per Monte Carlo chunk: peak memory is set by this, not by the samples.
+CHUNK_STATES = 1 << 17
+
+
+def chunk_samples(steps: int) -> int:
+    """Trajectories per chunk for ``steps`` controls: a whole number of generator
+    blocks, about :data:`CHUNK_STATES` sample-states."""
+    blocks = max(1, CHUNK_STATES // ((steps + 1) * BLOCK_SAMPLES))
+    return blocks * BLOCK_SAMPLES
+
+
+@dataclass
+class _Counts:
+    """Collision counts of a Monte Carlo run, per object and state and per trajectory."""
+
+    obstacles: list[IntArray]
+    grids: list[IntArray]
+    any_hit: int = 0
+
+
+def _monte_carlo_series(counts: IntArray, n: int) -> tuple[FloatArray, FloatArray]:
+    return counts / n, wilson_interval(counts, n)
+
+
+def _overflowed(what: str) -> InvalidInputError:
+    return InvalidInputError(
+        f"{what} overflowed to non-finite values; check the magnitudes of the controls, dt, "
+        "noise and parameters",
+        ("controls",),
+    )
+
+
+def monte_carlo_run(
+    robot: Robot,
+    controls: FloatArray,
+    world: World,
+    options: MonteCarloOptions,
+    progress: Callable[[float], None] | None = None,
+) -> tuple[_Counts, MonteCarloSummary]:
+    """Sample whole trajectories in chunks and count collisions.
+
+    Every static quantity (initial state, parameters, each obstacle's centre, each
+    grid's cells) is drawn once per trajectory from its own stream
+    (:class:`streams.Streams`); control and process noise anew at every step. Peak
+    memory is set by :func:`chunk_samples`, whatever ``options.samples``.
+    """
+    n, steps = options.samples, controls.shape[0]
+    streams = Streams(options.seed)
+    counts = _Counts(
+        [np.zeros(steps + 1, dtype=np.int64) for _ in world.obstacles],
+        [np.zeros(steps + 1, dtype=np.int64) for _ in world.grids],
+    )
+    centre_factors = [covariance_factor(o.cov) for o in world.obstacles]
+    grid_seeds = [streams.grid_seed(g.id) for g in world.grids]
+    moments = MomentAccumulator()
+    size = chunk_samples(steps)
+    for start in range(0, n, size):
+        stop = min(n, start + size)
+        states, _ = simulate(
+            robot.model, robot.uncertainty, controls, StreamDraws(streams, start, stop)
+        )
+        if not np.all(np.isfinite(states)):
+            raise _overflowed("sampled states")
+        moments.add(states)
+        poses = poses_of(robot, states)
+        posed = PosedRobot(robot.shape, poses)
+        any_hit = np.zeros(stop - start, dtype=bool)
+        for obstacle, factor, total in zip(
+            world.obstacles, centre_factors, counts.obstacles, strict=True
+        ):
+            z = streams.standard_normal(OBSTACLE, start, stop, 2, obstacle.id)
+            hits = sampled_collisions(posed, obstacle.shape, obstacle.mean + z @ factor.T)
+            total += hits.sum(axis=0)
+            any_hit |= hits.any(axis=1)
+        for g, seed, total in zip(world.grids, grid_seeds, counts.grids, strict=True):
+            hits = grid_mod.sample_grid_collisions(g.grid, robot.shape, poses, seed, start)
+            total += hits.sum(axis=0)
+            any_hit |= hits.any(axis=1)
+        counts.any_hit += int(any_hit.sum())
+        if progress:
+            progress(stop / n)
+    mean, cov = moments.result()
+    if not np.all(np.isfinite(cov)):
+        raise _overflowed("the sample covariance")
+    return counts, MonteCarloSummary(n, options.seed, mean, cov, 0)
 
 
 def assess(
     robot: Robot,
     controls: FloatArray,
+    world: World = World(),
     *,
-    obstacles: Sequence[Obstacle] = (),
-    grids: Sequence[Grid] = (),
     sensors: Sequence[Sensor] = (),
     monte_carlo: MonteCarloOptions | None = None,
     progress: Callable[[float], None] | None = None,
-    max_fcl_queries: int | None = None,
 ) -> RiskReport:
     """Per-step and whole-trajectory collision risk of one candidate trajectory.
 
@@ -275,15 +366,15 @@ def assess(
     ----------
     robot : Robot
     controls : array (T, m)
-    obstacles, grids, sensors : sequences
+    world : World
+        Obstacles and grids.
+    sensors : sequence of Sensor
     monte_carlo : MonteCarloOptions or None
         None computes the analytic answers only.
     progress : callable, optional
         Called with the completed fraction in [0, 1] during Monte Carlo.
-    max_fcl_queries : int, optional
-        Budget of exact FCL checks over all obstacles; exceeding it raises
-        LimitExceededError before those checks run.
     """
+    obstacles, grids = world.obstacles, world.grids
     prediction = predict(robot, controls, sensors)
     belief = prediction.belief
     turns = robot.model.heading_index is not None
@@ -323,52 +414,12 @@ def assess(
     summary = None
     trajectory_mc: tuple[float, tuple[float, float]] | None = None
     if monte_carlo is not None:
-        rng = np.random.default_rng(monte_carlo.seed)
         n = monte_carlo.samples
-        states, _ = sample_trajectories(robot.model, robot.uncertainty, controls, n, rng)
-        if not np.all(np.isfinite(states)):
-            raise InvalidInputError(
-                "sampled states overflowed to non-finite values; check the magnitudes of "
-                "the controls, dt, noise and parameters",
-                ("controls",),
-            )
-        poses = poses_of(robot, states)
-        any_hit = np.zeros(n, dtype=bool)
-        fcl_queries = 0
-        # Units of work: sampling the trajectories, then each obstacle and grid.
-        done, total = 1, 1 + len(obstacles) + len(grids)
-        if progress:
-            progress(done / total)
-        for i, obstacle in enumerate(obstacles):
-            centres = sample_normal(obstacle.mean, obstacle.cov, n, rng)
-            budget = None if max_fcl_queries is None else max_fcl_queries - fcl_queries
-            hits, queries = sampled_collisions(
-                robot.shape, poses, obstacle, centres, max_fcl_queries=budget
-            )
-            fcl_queries += queries
-            any_hit |= hits.any(axis=1)
-            obstacle_mc[i] = _monte_carlo_series(hits)
-            done += 1
-            if progress:
-                progress(done / total)
-        for i, g in enumerate(grids):
-            seed = int(rng.integers(0, 2**63 - 1))
-            hits = grid_mod.sample_grid_collisions(g.grid, robot.shape, poses, seed)
-            any_hit |= hits.any(axis=1)
-            grid_mc[i] = _monte_carlo_series(hits)
-            done += 1
-            if progress:
-                progress(done / total)
-        mean, cov = sample_moments(states)
-        if not np.all(np.isfinite(cov)):
-            raise InvalidInputError(
-                "the sample covariance overflowed; check the magnitudes of the inputs",
-                ("controls",),
-            )
-        summary = MonteCarloSummary(n, monte_carlo.seed, mean, cov, fcl_queries)
-        k = int(any_hit.sum())
-        lo, hi = wilson_interval(k, n)
-        trajectory_mc = (k / n, (float(lo), float(hi)))
+        counts, summary = monte_carlo_run(robot, controls, world, monte_carlo, progress)
+        obstacle_mc = [_monte_carlo_series(c, n) for c in counts.obstacles]
+        grid_mc = [_monte_carlo_series(c, n) for c in counts.grids]
+        lo, hi = wilson_interval(counts.any_hit, n)
+        trajectory_mc = (counts.any_hit / n, (float(lo), float(hi)))
 
     note = "" if belief.exact else LINEARIZED_NOTE
     obstacle_risks = []

@@ -9,14 +9,63 @@ trajectory; aleatoric noise (control noise M, process noise Q) anew at every ste
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
 import numpy as np
 from numpy.typing import NDArray
 
-from .gaussian import covariance_factor, sample_normal
+from .gaussian import covariance_factor
 from .motion import MotionModel
 from .propagation import Uncertainty
+from .streams import CONTROL_NOISE, INITIAL_STATE, PARAMETERS, PROCESS_NOISE, StepNoise, Streams
 
 FloatArray = NDArray[np.float64]
+
+
+class Draws(Protocol):
+    """Standard normals for ``n`` trajectories: once per trajectory, or per step."""
+
+    @property
+    def n(self) -> int: ...
+
+    def once(self, role: int, width: int) -> FloatArray: ...
+
+    def per_step(self, role: int) -> Callable[[int], FloatArray]: ...
+
+
+@dataclass(frozen=True)
+class GeneratorDraws:
+    """Every draw from one generator, in a fixed order (tests, the lesson's lab)."""
+
+    n: int
+    rng: np.random.Generator
+
+    def once(self, role: int, width: int) -> FloatArray:
+        return self.rng.standard_normal((self.n, width))
+
+    def per_step(self, role: int) -> Callable[[int], FloatArray]:
+        return lambda width: self.rng.standard_normal((self.n, width))
+
+
+@dataclass(frozen=True)
+class StreamDraws:
+    """Samples [start, stop) of a run, each role from its own stream (:mod:`streams`)."""
+
+    streams: Streams
+    start: int
+    stop: int
+
+    @property
+    def n(self) -> int:
+        return self.stop - self.start
+
+    def once(self, role: int, width: int) -> FloatArray:
+        return self.streams.standard_normal(role, self.start, self.stop, width)
+
+    def per_step(self, role: int) -> Callable[[int], FloatArray]:
+        return StepNoise.of(self.streams, role, self.start, self.stop).next
 
 
 def sample_trajectories(
@@ -26,7 +75,7 @@ def sample_trajectories(
     n_samples: int,
     rng: np.random.Generator,
 ) -> tuple[FloatArray, FloatArray]:
-    """Draw ``n_samples`` trajectories.
+    """Draw ``n_samples`` trajectories from one generator.
 
     Parameters
     ----------
@@ -47,28 +96,45 @@ def sample_trajectories(
     parameters : array (N, p)
         The parameter vector of each trajectory (constant along it).
     """
+    if n_samples < 1:
+        raise ValueError("n_samples must be >= 1")
+    return simulate(model, uncertainty, controls, GeneratorDraws(n_samples, rng))
+
+
+def simulate(
+    model: MotionModel, uncertainty: Uncertainty, controls: FloatArray, draws: Draws
+) -> tuple[FloatArray, FloatArray]:
+    """Simulate ``draws.n`` trajectories with the standard normals of ``draws``.
+
+    Returns ``states`` (N, T+1, n) and ``parameters`` (N, p) as
+    :func:`sample_trajectories`.
+    """
     u_all = np.asarray(controls, dtype=float)
     if u_all.ndim != 2 or u_all.shape[1] != model.n_control:
         raise ValueError(f"controls must have shape (T, {model.n_control}), got {u_all.shape}")
-    if n_samples < 1:
-        raise ValueError("n_samples must be >= 1")
     steps, n, m = u_all.shape[0], model.n_state, model.n_control
+    n_samples = draws.n
     states = np.empty((n_samples, steps + 1, n))
-    states[:, 0] = sample_normal(uncertainty.mean0, uncertainty.cov0, n_samples, rng)
-    parameters = sample_normal(
-        uncertainty.parameter_mean, uncertainty.parameter_cov, n_samples, rng
+    states[:, 0] = (
+        uncertainty.mean0 + draws.once(INITIAL_STATE, n) @ covariance_factor(uncertainty.cov0).T
+    )
+    p = uncertainty.parameter_mean.shape[0]
+    parameters = (
+        uncertainty.parameter_mean
+        + draws.once(PARAMETERS, p) @ covariance_factor(uncertainty.parameter_cov).T
     )
     control_factor = covariance_factor(uncertainty.control_noise)
     process_factor = covariance_factor(uncertainty.process_noise)
-    has_control_noise = bool(np.any(control_factor))
-    has_process_noise = bool(np.any(process_factor))
+    # Noise-free roles draw nothing, so adding noise elsewhere leaves their streams alone.
+    control_noise = draws.per_step(CONTROL_NOISE) if np.any(control_factor) else None
+    process_noise = draws.per_step(PROCESS_NOISE) if np.any(process_factor) else None
     for t in range(steps):
         u = np.broadcast_to(u_all[t], (n_samples, m))
-        if has_control_noise:
-            u = u + rng.standard_normal((n_samples, m)) @ control_factor.T
+        if control_noise is not None:
+            u = u + control_noise(m) @ control_factor.T
         x = model.step(states[:, t], u, parameters)
-        if has_process_noise:
-            x += rng.standard_normal((n_samples, n)) @ process_factor.T
+        if process_noise is not None:
+            x += process_noise(n) @ process_factor.T
         states[:, t + 1] = x
     return states, parameters
 
@@ -94,3 +160,43 @@ def sample_moments(states: FloatArray) -> tuple[FloatArray, FloatArray]:
     ddof = max(states.shape[0] - 1, 1)
     cov = np.einsum("sti,stj->tij", centred, centred) / ddof
     return mean, cov
+
+
+class MomentAccumulator:
+    """Sample mean and covariance per step of trajectories added chunk by chunk.
+
+    Chunks combine exactly (Chan et al.'s pairwise update of mean and centred scatter),
+    so memory does not grow with the number of samples and the result equals
+    :func:`sample_moments` of all chunks stacked, up to rounding.
+    """
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.mean: FloatArray | None = None
+        self.scatter: FloatArray | None = None
+
+    def add(self, states: FloatArray) -> None:
+        """Add trajectories ``states`` (N, T+1, n)."""
+        k = states.shape[0]
+        mean = states.mean(axis=0)
+        centred = states - mean
+        per_step = centred.transpose(1, 0, 2)  # (T+1, N, n): matmul beats einsum here
+        scatter = per_step.transpose(0, 2, 1) @ per_step
+        if self.mean is None or self.scatter is None:
+            self.count, self.mean, self.scatter = k, mean, scatter
+            return
+        total = self.count + k
+        delta = mean - self.mean
+        self.scatter = (
+            self.scatter
+            + scatter
+            + np.einsum("ti,tj->tij", delta, delta) * (self.count * k / total)
+        )
+        self.mean = self.mean + delta * (k / total)
+        self.count = total
+
+    def result(self) -> tuple[FloatArray, FloatArray]:
+        """Mean (T+1, n) and unbiased covariance (T+1, n, n), as :func:`sample_moments`."""
+        if self.mean is None or self.scatter is None:
+            raise ValueError("no samples were added")
+        return self.mean, self.scatter / max(self.count - 1, 1)

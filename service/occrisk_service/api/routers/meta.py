@@ -6,49 +6,18 @@ from fastapi import APIRouter
 
 from occrisk import wire
 
-from ... import __version__
-from ...engine import motion
+from .deps import Service
 
 router = APIRouter()
 
-_DESCRIPTIONS = {
-    "unicycle": "x' = x + s_v v cos(phi) dt, y' = y + s_v v sin(phi) dt, phi' = phi + s_w omega dt",
-    "bicycle": "kinematic bicycle: phi' = phi + v tan(steering) / wheelbase dt",
-    "point": "holonomic point: x' = x + vx dt, y' = y + vy dt",
-    "linear": "x' = A x + B u with user-given A (n x n), B (n x m); position is x0, x1",
-}
 
-
-@router.get("/v1/models", response_model=wire.ModelsResponse, tags=["meta"])
-def get_models() -> wire.ModelsResponse:
+@router.get("/v1/models", response_model=wire.ModelsResponse, tags=["meta"], operation_id="models")
+def get_models(service: Service) -> wire.ModelsResponse:
     """Motion models with their state, control and parameter names; shapes; sensors."""
-    infos = []
-    for name, cls in motion.MOTION_MODELS.items():
-        if cls is motion.LinearModel:
-            state, control, nominal = ["x0", "...", "x(n-1)"], ["u0", "...", "u(m-1)"], {}
-        else:
-            model = cls(dt=1.0)
-            state, control = list(model.state_names), list(model.control_names)
-            values = model.nominal_parameters.tolist()
-            nominal = dict(zip(model.parameter_names, values, strict=True))
-            if cls is motion.Bicycle:
-                nominal = {"wheelbase": None}  # no default: the caller must give it
-        infos.append(
-            wire.ModelInfo(
-                name=name,
-                state=state,
-                control=control,
-                parameters=nominal,
-                linear=cls.linear,
-                description=_DESCRIPTIONS[name],
-            )
-        )
-    return wire.ModelsResponse(
-        motion_models=infos, shapes=["circle", "rectangle", "polygon"], sensors=["range_bearing"]
-    )
+    return service.models()
 
 
-@router.get("/healthz", response_model=wire.HealthResponse, tags=["meta"])
-def healthz() -> wire.HealthResponse:
+@router.get("/healthz", response_model=wire.HealthResponse, tags=["meta"], operation_id="health")
+def healthz(service: Service) -> wire.HealthResponse:
     """Liveness: the service answers."""
-    return wire.HealthResponse(status="ok", version=__version__)
+    return service.health()

@@ -6,7 +6,7 @@ offending field, e.g. ``("body", "robot", "belief", "cov")``.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 
 import numpy as np
@@ -113,6 +113,18 @@ def motion_model(
         raise InvalidInputError(exc.message, (*loc, "parameters", *exc.loc)) from None
 
 
+@contextmanager
+def relocated(paths: Mapping[str, Loc]) -> Iterator[None]:
+    """Give engine errors the request path of the field they name: an engine ``loc``
+    ``(head, *rest)`` becomes ``(*paths[head], *rest)``, else ``("body", head, *rest)``."""
+    try:
+        yield
+    except InvalidInputError as exc:
+        head, rest = (exc.loc[0], exc.loc[1:]) if exc.loc else ("", ())
+        prefix = paths.get(str(head), ("body", head) if head != "" else ("body",))
+        raise InvalidInputError(exc.message, (*prefix, *rest)) from None
+
+
 def robot_of(spec: wire.Robot, loc: Loc = ("body", "robot")) -> risk.Robot:
     params = spec.parameters
     uncertain_means: dict[str, float] = {}
@@ -155,16 +167,19 @@ def robot_of(spec: wire.Robot, loc: Loc = ("body", "robot")) -> risk.Robot:
     return risk.Robot(model, uncertainty, shape_of(spec.shape, (*loc, "shape")))
 
 
-def controls_of(rows: list[list[float]], robot: risk.Robot) -> np.ndarray:
+def controls_of(
+    rows: list[list[float]],
+    robot: risk.Robot,
+    loc: Loc = ("body", "controls"),
+    robot_loc: Loc = ("body", "robot"),
+) -> np.ndarray:
     """Controls (T, m), with the checks only a motion model can make."""
     model = robot.model
     controls = (
-        matrix(rows, (len(rows), model.n_control), ("body", "controls"))
-        if rows
-        else np.zeros((0, model.n_control))
+        matrix(rows, (len(rows), model.n_control), loc) if rows else np.zeros((0, model.n_control))
     )
     if isinstance(model, motion.Bicycle):
-        _check_bicycle(robot, controls)
+        _check_bicycle(robot, controls, loc, robot_loc)
     return controls
 
 
@@ -172,7 +187,7 @@ def controls_of(rows: list[list[float]], robot: risk.Robot) -> np.ndarray:
 _SIGMAS = 6.0
 
 
-def _check_bicycle(robot: risk.Robot, controls: np.ndarray) -> None:
+def _check_bicycle(robot: risk.Robot, controls: np.ndarray, loc: Loc, robot_loc: Loc) -> None:
     """A bicycle needs wheelbase > 0 and |steering| < pi/2 (tan blows up) for every
     sample the Monte Carlo may draw, not only for the means."""
     unc = robot.uncertainty
@@ -182,7 +197,7 @@ def _check_bicycle(robot: risk.Robot, controls: np.ndarray) -> None:
             f"the wheelbase's uncertainty allows wheelbases <= 0 (mean "
             f"{unc.parameter_mean[0]:g} m, standard deviation {wheelbase_sd:g} m): the mean "
             f"must exceed {_SIGMAS:g} standard deviations",
-            ("body", "robot", "parameters", "cov"),
+            (*robot_loc, "parameters", "cov"),
         )
     steering_sd = float(np.sqrt(unc.control_noise[1, 1]))
     bad = np.nonzero(np.abs(controls[:, 1]) + _SIGMAS * steering_sd >= np.pi / 2)[0]
@@ -190,14 +205,22 @@ def _check_bicycle(robot: risk.Robot, controls: np.ndarray) -> None:
         raise InvalidInputError(
             f"steering must stay inside (-pi/2, pi/2) by {_SIGMAS:g} standard deviations of "
             f"the control noise ({steering_sd:g} rad); got {controls[bad[0], 1]:g} rad",
-            ("body", "controls", int(bad[0]), 1),
+            (*loc, int(bad[0]), 1),
         )
 
 
-def obstacles_of(specs: list[wire.Obstacle]) -> list[Obstacle]:
+def world_of(spec: wire.World, loc: Loc = ("body",)) -> risk.World:
+    """The engine's world from its wire form; errors located below ``loc``."""
+    return risk.World(
+        tuple(obstacles_of(spec.obstacles, (*loc, "obstacles"))),
+        tuple(grids_of(spec.grids, (*loc, "grids"))),
+    )
+
+
+def obstacles_of(specs: list[wire.Obstacle], where: Loc = ("body", "obstacles")) -> list[Obstacle]:
     out = []
     for k, spec in enumerate(specs):
-        loc: Loc = ("body", "obstacles", k)
+        loc: Loc = (*where, k)
         out.append(
             Obstacle(
                 spec.id,
@@ -206,14 +229,14 @@ def obstacles_of(specs: list[wire.Obstacle]) -> list[Obstacle]:
                 covariance(spec.cov, 2, (*loc, "cov")),
             )
         )
-    _distinct_ids([o.id for o in out], "obstacles")
+    distinct_ids([o.id for o in out], where)
     return out
 
 
-def grids_of(specs: list[wire.Grid]) -> list[risk.Grid]:
+def grids_of(specs: list[wire.Grid], where: Loc = ("body", "grids")) -> list[risk.Grid]:
     out = []
     for k, spec in enumerate(specs):
-        loc: Loc = ("body", "grids", k)
+        loc: Loc = (*where, k)
         if (spec.probabilities is None) == (spec.occupancy is None):
             raise InvalidInputError(
                 "give exactly one of probabilities (0..1) or occupancy (ROS int8 0..100, -1)",
@@ -242,7 +265,7 @@ def grids_of(specs: list[wire.Grid]) -> list[risk.Grid]:
                 probabilities,
             )
         out.append(risk.Grid(spec.id, g))
-    _distinct_ids([g.id for g in out], "grids")
+    distinct_ids([g.id for g in out], where)
     return out
 
 
@@ -254,13 +277,13 @@ def sensors_of(specs: list[wire.Sensor]) -> list[risk.Sensor]:
         out.append(
             risk.Sensor(spec.id, RangeBearingSensor(np.asarray(spec.landmarks, float), noise))
         )
-    _distinct_ids([s.id for s in out], "sensors")
+    distinct_ids([s.id for s in out], ("body", "sensors"))
     return out
 
 
-def _distinct_ids(ids: list[str], field: str) -> None:
+def distinct_ids(ids: list[str], where: Loc) -> None:
     seen: set[str] = set()
     for k, i in enumerate(ids):
         if i in seen:
-            raise InvalidInputError(f"id {i!r} is used twice", ("body", field, k, "id"))
+            raise InvalidInputError(f"id {i!r} is used twice", (*where, k, "id"))
         seen.add(i)

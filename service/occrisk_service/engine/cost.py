@@ -1,0 +1,143 @@
+"""The cost model: how much work a risk evaluation will do, counted before doing it.
+
+Each term counts one kind of work in its own unit, and each unit has a measured cost
+in seconds on one core of the reference machine (2-core x86_64, numpy 2; ``make
+bench`` prints the measurements behind these constants). The service refuses a
+request whose estimated time exceeds its limit and names the dominant term.
+
+Terms, for T controls, N Monte Carlo samples, n state components:
+
+- ``sample_states``: N (T+1) n numbers of sampled states (simulation and moments);
+- ``collision_tests``: N (T+1) sum over obstacles of (1 + k_r)(1 + k_o), with k the
+  vertex count of a polygon (0 for a circle): the vectorized exact tests;
+- ``analytic_evaluations``: (T+1) sum over obstacles of the edges of the region
+  integrated (1 for a disc; the polygon's edges, plus 64 per rounded corner);
+- ``grid_cell_tests``: sum over grids of K (T+1) (4096 + N) e, with K the candidate
+  cells per pose and e = max(1, polygon edges / 4): footprint-cell overlap tests of
+  the analytic rule and of the Monte Carlo;
+- ``response_numbers``: numbers in the response (serialisation and its memory).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+from . import grid as grid_mod
+from .shapes import Circle, Shape
+
+#: Seconds per unit of each term (median of ``bench/cost_model.py`` on the reference
+#: machine, rounded up).
+SECONDS_PER_UNIT: dict[str, float] = {
+    "sample_states": 12e-9,
+    "collision_tests": 4e-9,
+    "analytic_evaluations": 2e-6,
+    "grid_cell_tests": 3e-9,
+    "response_numbers": 150e-9,
+}
+UNITS: dict[str, str] = {
+    "sample_states": "sampled state numbers",
+    "collision_tests": "pose-vertex collision tests",
+    "analytic_evaluations": "region-edge integrals",
+    "grid_cell_tests": "footprint-cell tests",
+    "response_numbers": "numbers in the response",
+}
+#: Disc sides of the polygons that bracket a rounded corner (region.p_rounded_polygon_bounds).
+_ROUNDED_SIDES = 64
+
+
+def vertex_count(shape: Shape) -> int:
+    """Vertices of a polygon, 0 for a circle."""
+    return 0 if isinstance(shape, Circle) else shape.vertices.shape[0]
+
+
+def _region_edges(robot: Shape, obstacle: Shape) -> int:
+    if isinstance(robot, Circle) and isinstance(obstacle, Circle):
+        return 1
+    # At most an inner and an outer polygon, each with 64 sides for a rounded corner.
+    return 2 * (vertex_count(robot) + vertex_count(obstacle) + _ROUNDED_SIDES)
+
+
+def _candidates(grid: grid_mod.OccupancyGrid, shape: Shape) -> float:
+    try:
+        return float(grid_mod.candidate_count(grid, shape))
+    except OverflowError:  # cells so small that the window side is not a float
+        return float("inf")
+
+
+@dataclass(frozen=True)
+class WorkEstimate:
+    """Units of work per term; :meth:`seconds` converts with :data:`SECONDS_PER_UNIT`."""
+
+    terms: dict[str, float] = field(default_factory=dict)
+
+    def __add__(self, other: WorkEstimate) -> WorkEstimate:
+        names = self.terms.keys() | other.terms.keys()
+        return WorkEstimate(
+            {k: self.terms.get(k, 0.0) + other.terms.get(k, 0.0) for k in sorted(names)}
+        )
+
+    def seconds(self, term: str | None = None) -> float:
+        """Estimated single-core seconds of one term, or of all."""
+        names = self.terms if term is None else [term]
+        return sum(self.terms.get(k, 0.0) * SECONDS_PER_UNIT[k] for k in names)
+
+    def dominant(self) -> str:
+        """The term with the largest estimated time."""
+        return max(self.terms, key=self.seconds)
+
+
+def work_estimate(
+    robot_shape: Shape,
+    *,
+    steps: int,
+    state_dim: int,
+    samples: int,
+    obstacles: Iterable[Shape],
+    grids: Iterable[grid_mod.OccupancyGrid],
+) -> WorkEstimate:
+    """The work of one candidate trajectory.
+
+    Parameters
+    ----------
+    robot_shape : Shape
+    steps : int
+        T, the number of controls (T+1 states).
+    state_dim : int
+        n.
+    samples : int
+        N Monte Carlo trajectories (0: analytic only).
+    obstacles : iterable of Shape
+        Each obstacle's shape.
+    grids : iterable of OccupancyGrid
+
+    Returns
+    -------
+    WorkEstimate
+        The terms listed in the module docstring, in their units.
+    """
+    states = steps + 1
+    obstacle_shapes = list(obstacles)
+    grid_list = list(grids)
+    k_r = vertex_count(robot_shape)
+    pairs = sum((1 + k_r) * (1 + vertex_count(o)) for o in obstacle_shapes)
+    per_cell = max(1, k_r // 4)
+    cells = sum(_candidates(g, robot_shape) for g in grid_list)
+    objects = len(obstacle_shapes) + len(grid_list)
+    # Belief mean and cov, Monte Carlo moments; per obstacle relative mean and cov; per
+    # object about 8 per-state series.
+    response = states * (state_dim + state_dim**2) * (2 if samples else 1)
+    response += states * (6 * len(obstacle_shapes) + 8 * objects)
+    return WorkEstimate(
+        {
+            "sample_states": float(samples) * states * state_dim,
+            "collision_tests": float(samples) * states * pairs,
+            "analytic_evaluations": float(states)
+            * sum(_region_edges(robot_shape, o) for o in obstacle_shapes),
+            "grid_cell_tests": float(cells)
+            * states
+            * (grid_mod.GAUSSIAN_DEFAULT_POINTS + samples)
+            * per_cell,
+            "response_numbers": float(response),
+        }
+    )

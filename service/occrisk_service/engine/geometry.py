@@ -1,0 +1,384 @@
+"""Exact, vectorized collision tests of a robot at sampled poses against obstacles.
+
+The robot's shape is posed by (x, y, heading); an obstacle's shape is posed at its
+sampled centre with no extra rotation (its fixed yaw is already in its vertices). Both
+shapes are convex (circles or convex polygons), and both are closed sets: touching
+counts as a collision.
+
+- circle vs circle: the squared centre distance against the squared summed radii;
+- circle vs polygon (either way round): the distance from the circle's centre,
+  expressed in the polygon's body frame, to the polygon against the radius;
+- polygon vs polygon: the separating-axis theorem on the edge normals of both.
+
+:class:`PosedRobot` holds the per-pose work that does not depend on the obstacle
+(cos/sin of the headings, rotated vertices and edge normals), computed once, on first
+use, and shared by every obstacle. A bounding/inscribed-circle test first settles the
+clear-cut pairs so the exact tests run only on the rest.
+:func:`sampled_collisions_fcl` sends every pair through FCL instead: the reference.
+
+Memory, for M = N (T+1) poses: a polygon robot caches 4 K_r floats per pose (rotated
+vertices and normals); each obstacle adds a few (M,) arrays and blocks of at most
+(K, 8192) floats, never an (M, K_r, K_o) array.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import fcl_adapter
+from .shapes import Circle, Polygon, Shape, bounding_radius, inscribed_radius
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+# The circle pre-test only sorts pairs into sure hits, sure misses and "ask the exact
+# test"; widening its ambiguous band by a relative 1e-12 leaves every tie to the exact
+# test instead of to the rounding of a squared distance.
+_PAD = 1e-12
+# Pairs per block of the exact tests: temporaries of (K, _BLOCK) floats stay in cache.
+_BLOCK = 8192
+
+
+class PosedRobot:
+    """The robot's shape at sampled poses, with the per-pose work shared by every
+    obstacle (computed lazily, once): positions, and for a polygon its world-frame
+    vertices and rotated edge normals.
+
+    Parameters
+    ----------
+    shape : Circle or Polygon
+        The robot's body-frame shape.
+    poses : array_like (N, T+1, 3)
+        Sampled poses (x, y, heading) in m, m, rad: sample ``s`` at step ``t``. Finite.
+        Not copied: do not modify the array while this object is in use (the cached
+        per-pose quantities would go stale).
+
+    Raises
+    ------
+    TypeError
+        If ``shape`` is not a Circle or Polygon.
+    ValueError
+        If ``poses`` does not have shape (N, T+1, 3) or is not finite.
+    """
+
+    shape: Shape
+    poses: FloatArray
+
+    def __init__(self, shape: Shape, poses: ArrayLike) -> None:
+        if not isinstance(shape, Circle | Polygon):
+            raise TypeError(f"shape must be a Circle or Polygon, got {type(shape).__name__}")
+        p = np.asarray(poses, dtype=float)
+        if p.ndim != 3 or p.shape[2] != 3:
+            raise ValueError(f"poses must have shape (N, T+1, 3), got {p.shape}")
+        if not np.all(np.isfinite(p)):
+            raise ValueError("poses must be finite")
+        p = p.view()
+        p.setflags(write=False)  # a read-only view: the caches stay valid through it
+        self.shape = shape
+        self.poses = p
+
+    @property
+    def positions(self) -> FloatArray:
+        """Body origins (N, T+1, 2) in the world frame (m), a view of ``poses``."""
+        return self.poses[..., :2]
+
+    @cached_property
+    def vertices(self) -> FloatArray:
+        """World-frame vertices (N, T+1, K, 2) of a polygon robot at every pose (m)."""
+        ox, oy = self._offsets  # (K, M) each
+        x, y = (a.reshape(-1) for a in self._planar)
+        n, steps = self.poses.shape[:2]
+        world = np.stack([ox + x, oy + y], axis=-1)  # (K, M, 2)
+        return np.moveaxis(world, 0, 1).reshape(n, steps, ox.shape[0], 2)
+
+    @property
+    def edge_normals(self) -> FloatArray:
+        """World-frame outward unit edge normals (N, T+1, K, 2) of a polygon robot:
+        the body-frame ``shape.edge_normals`` rotated by each heading."""
+        n, steps = self.poses.shape[:2]
+        normals = self._normals.reshape(2, self._normals.shape[1], n, steps)
+        return np.moveaxis(normals, (0, 1), (3, 2))
+
+    # Internal layouts put the pose axis last and flat (M = N (T+1)): a reduction over
+    # the few vertices (axis 0) then runs as K - 1 vectorized passes over contiguous
+    # rows, and a subset of poses is one np.take on the last axis.
+
+    @cached_property
+    def _planar(self) -> FloatArray:
+        """(2, N, T+1): contiguous x and y of the body origins."""
+        return np.ascontiguousarray(np.moveaxis(self.poses[..., :2], -1, 0))
+
+    @cached_property
+    def _cos_sin(self) -> FloatArray:
+        """(2, M): cos and sin of every heading, the only trigonometry per pose."""
+        heading = self.poses[..., 2].reshape(-1)
+        return np.stack([np.cos(heading), np.sin(heading)])
+
+    def _rotated(self, body: FloatArray) -> FloatArray:
+        """(2, K, M): body-frame vectors (K, 2) rotated by every heading."""
+        c, s = self._cos_sin
+        out = np.empty((2, body.shape[0], c.size))
+        for k, (bx, by) in enumerate(body):  # K row passes, no (K, M) temporaries
+            np.multiply(c, bx, out=out[0, k])
+            out[0, k] -= by * s
+            np.multiply(s, bx, out=out[1, k])
+            out[1, k] += by * c
+        return out
+
+    @cached_property
+    def _offsets(self) -> FloatArray:
+        """(2, K, M): polygon vertices rotated by each heading (world axes, relative to
+        the body origin; kept relative so that tests near a distant origin stay precise)."""
+        return self._rotated(_polygon(self.shape).vertices)
+
+    @cached_property
+    def _normals(self) -> FloatArray:
+        """(2, K, M): the polygon's outward unit edge normals rotated by each heading."""
+        return self._rotated(_polygon(self.shape).edge_normals)
+
+
+def sampled_collisions(robot: PosedRobot, obstacle_shape: Shape, centres: ArrayLike) -> BoolArray:
+    """Whether the robot at each sampled pose overlaps the obstacle at its sampled centre.
+
+    Exact for convex shapes (touching counts as collision), up to floating-point
+    rounding; no FCL. Pairs whose bounding circles miss or whose inscribed circles
+    meet are settled first; only the rest get the exact test.
+
+    Parameters
+    ----------
+    robot : PosedRobot
+        The robot's shape at its sampled poses (N, T+1, 3); reuse one object for all
+        obstacles so the per-pose work is done once.
+    obstacle_shape : Circle or Polygon
+        The obstacle's body-frame shape (its fixed yaw applied), posed at each centre
+        with no further rotation.
+    centres : array_like (N, 2)
+        The obstacle centre of each sampled trajectory (m), drawn once per trajectory.
+
+    Returns
+    -------
+    hits : array (N, T+1) of bool
+        ``hits[s, t]``: robot at ``poses[s, t]`` overlaps the obstacle at ``centres[s]``.
+
+    Raises
+    ------
+    TypeError
+        If ``obstacle_shape`` is not a Circle or Polygon.
+    ValueError
+        If ``centres`` does not have shape (N, 2) or is not finite.
+    """
+    c = _check(robot, obstacle_shape, centres)
+    x, y = robot._planar
+    # The robot's origin relative to the obstacle centre: the obstacle frame up to its
+    # (absent) rotation, and small numbers however far from the world origin.
+    rx = x - c[:, 0, None]
+    ry = y - c[:, 1, None]
+    d2 = rx * rx
+    d2 += ry * ry
+    rs = robot.shape
+    if isinstance(rs, Circle) and isinstance(obstacle_shape, Circle):
+        return d2 <= (rs.radius + obstacle_shape.radius) ** 2
+    # Each shape lies inside its bounding disc about its origin and contains its
+    # inscribed disc (when > 0), whatever its heading.
+    outer = (bounding_radius(rs) + bounding_radius(obstacle_shape)) * (1 + _PAD)
+    inner_r, inner_o = inscribed_radius(rs), inscribed_radius(obstacle_shape)
+    if inner_r > 0 and inner_o > 0:
+        hits = d2 <= ((inner_r + inner_o) * (1 - _PAD)) ** 2
+        ambiguous = (d2 <= outer**2) & ~hits
+    else:
+        ambiguous = d2 <= outer**2
+        hits = np.zeros_like(ambiguous)
+    todo = np.flatnonzero(ambiguous)
+    rx_flat, ry_flat, hits_flat = rx.reshape(-1), ry.reshape(-1), hits.reshape(-1)
+    # Blocks of pairs keep the exact tests' temporaries small (cache-resident), whatever
+    # the number of ambiguous pairs.
+    for start in range(0, todo.size, _BLOCK):
+        idx = todo[start : start + _BLOCK]
+        px, py = rx_flat[idx], ry_flat[idx]
+        if isinstance(rs, Circle):
+            assert isinstance(obstacle_shape, Polygon)
+            exact = _disc_meets_polygon(px, py, obstacle_shape, rs.radius)
+        elif isinstance(obstacle_shape, Circle):
+            # The obstacle centre in the robot's body frame: R(-heading) (c - p), c - p = -r.
+            cos, sin = _pick(robot._cos_sin, idx)
+            qx = -(cos * px + sin * py)
+            qy = sin * px - cos * py
+            exact = _disc_meets_polygon(qx, qy, rs, obstacle_shape.radius)
+        else:
+            exact = _polygons_meet(robot, idx, px, py, obstacle_shape)
+        hits_flat[idx] = exact
+    return hits
+
+
+def sampled_collisions_fcl(
+    robot: PosedRobot, obstacle_shape: Shape, centres: ArrayLike
+) -> BoolArray:
+    """:func:`sampled_collisions` with every pair decided by FCL, one query each.
+
+    The reference the tests and benchmarks compare against (~12 us per pair). Within
+    ~1e-6 m of contact FCL may go either way (see :func:`fcl_adapter.collide_posed`).
+
+    Parameters
+    ----------
+    robot : PosedRobot
+        The robot's shape at its sampled poses (N, T+1, 3).
+    obstacle_shape : Circle or Polygon
+        The obstacle's body-frame shape, posed at each centre with no rotation.
+    centres : array_like (N, 2)
+        The obstacle centre of each sampled trajectory (m).
+
+    Returns
+    -------
+    hits : array (N, T+1) of bool
+
+    Raises
+    ------
+    TypeError
+        If ``obstacle_shape`` is not a Circle or Polygon.
+    ValueError
+        If ``centres`` does not have shape (N, 2) or is not finite.
+    """
+    c = _check(robot, obstacle_shape, centres)
+    n, steps = robot.poses.shape[:2]
+    obstacle_poses = np.column_stack([np.repeat(c, steps, axis=0), np.zeros(n * steps)])
+    hits = fcl_adapter.collide_posed(
+        robot.shape, robot.poses.reshape(-1, 3), obstacle_shape, obstacle_poses
+    )
+    return hits.reshape(n, steps)
+
+
+def signed_distance(points: ArrayLike, shape: Shape) -> FloatArray:
+    """Signed distance from points to a shape, in the shape's body frame.
+
+    A disc of radius rho about a point meets the shape exactly when the distance is
+    <= rho.
+
+    Parameters
+    ----------
+    points : array_like (..., 2)
+        Points in the shape's body frame (m).
+    shape : Circle or Polygon
+
+    Returns
+    -------
+    array (...)
+        Distance (m) to the shape's boundary: positive outside, negative inside.
+
+    Raises
+    ------
+    ValueError
+        If ``points`` does not have shape (..., 2).
+    """
+    points = np.asarray(points, dtype=float)
+    if points.ndim < 1 or points.shape[-1] != 2:
+        raise ValueError(f"points must have shape (..., 2), got {points.shape}")
+    if isinstance(shape, Circle):
+        return np.linalg.norm(points, axis=-1) - shape.radius
+    v, normals = shape.vertices, shape.edge_normals
+    rel = points[..., None, :] - v  # (..., K, 2)
+    inside_depth = np.max(np.einsum("...kj,kj->...k", rel, normals), axis=-1)
+    # Outside: the nearest point of the boundary lies on some edge v_k -> v_k+1.
+    edges = np.roll(v, -1, axis=0) - v
+    along, length2 = np.einsum("...kj,kj->...k", rel, edges), np.sum(edges**2, axis=1)
+    # An edge too short to square (1e-160 m) is a point: its nearest point is its start.
+    t = np.clip(np.divide(along, length2, out=np.zeros_like(along), where=length2 > 0), 0, 1)
+    gap = np.linalg.norm(rel - t[..., None] * edges, axis=-1).min(axis=-1)
+    return np.where(inside_depth <= 0, inside_depth, gap)
+
+
+def _check(robot: PosedRobot, obstacle_shape: Shape, centres: ArrayLike) -> FloatArray:
+    if not isinstance(obstacle_shape, Circle | Polygon):
+        raise TypeError(
+            f"obstacle_shape must be a Circle or Polygon, got {type(obstacle_shape).__name__}"
+        )
+    c = np.asarray(centres, dtype=float)
+    n = robot.poses.shape[0]
+    if c.shape != (n, 2):
+        raise ValueError(f"centres must have shape (N, 2) = ({n}, 2), got {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise ValueError("centres must be finite")
+    return c
+
+
+def _pick(a: FloatArray, idx: NDArray[np.intp]) -> FloatArray:
+    """The poses ``idx`` (last axis) of a cached array, C-contiguous: ``a[..., idx]``
+    would lay the picked axis out first in memory and slow every later pass ~5x."""
+    return np.take(a, idx, axis=-1)
+
+
+def _polygon(shape: Shape) -> Polygon:
+    if not isinstance(shape, Polygon):
+        raise TypeError("the robot is a circle: it has no vertices or edge normals")
+    return shape
+
+
+def _disc_meets_polygon(
+    px: FloatArray, py: FloatArray, polygon: Polygon, radius: float
+) -> BoolArray:
+    """Whether discs of ``radius`` about points (px, py) (M,), in the polygon's body
+    frame, meet the closed polygon: inside it, or within ``radius`` of its boundary.
+
+    One pass per edge over (M,) arrays; squared distances, so no square roots.
+    """
+    v = polygon.vertices
+    edges = np.roll(v, -1, axis=0) - v
+    length2 = np.sum(edges**2, axis=1)
+    # An edge too short to square (1e-160 m) is a point: its nearest point is its start.
+    inv_length2 = np.divide(1.0, length2, out=np.zeros_like(length2), where=length2 > 0)
+    depth = np.full(px.shape, -np.inf)  # max over edges of the outward offset: <= 0 inside
+    gap2 = np.full(px.shape, np.inf)  # squared distance to the nearest edge segment
+    for (ax, ay), (ex, ey), (nx, ny), inv in zip(
+        v, edges, polygon.edge_normals, inv_length2, strict=True
+    ):
+        dx, dy = px - ax, py - ay
+        np.maximum(depth, dx * nx + dy * ny, out=depth)
+        t = np.clip((dx * ex + dy * ey) * inv, 0.0, 1.0)
+        gx, gy = dx - t * ex, dy - t * ey
+        np.minimum(gap2, gx * gx + gy * gy, out=gap2)
+    return (depth <= 0) | (gap2 <= radius * radius)
+
+
+def _polygons_meet(
+    robot: PosedRobot,
+    idx: NDArray[np.intp],
+    rx: FloatArray,
+    ry: FloatArray,
+    obstacle: Polygon,
+) -> BoolArray:
+    """Separating-axis test of the robot polygon at the selected poses against the
+    obstacle polygon; (rx, ry) (M,) is the robot origin relative to the obstacle centre.
+
+    Two convex polygons are disjoint iff on some edge normal of either the projections
+    are disjoint: max of one < min of the other. Equality (touching) is no separation.
+    Everything is measured relative to the robot origin (robot axes) or the obstacle
+    centre (obstacle axes), so no projection carries a large world coordinate.
+    """
+    robot_shape = _polygon(robot.shape)
+    ox, oy = _pick(robot._offsets, idx)  # (K_r, M): robot vertices - robot origin
+    nx, ny = _pick(robot._normals, idx)  # (K_r, M): world-frame robot edge normals
+    w = obstacle.vertices  # obstacle vertices - obstacle centre (world axes)
+    wx, wy = w[:, 0, None], w[:, 1, None]
+    separated = np.zeros(rx.shape, dtype=bool)
+    # Robot axis j: the robot's extent is max_i n_j.(R v_i) = max_i nb_j.v_i, the same
+    # for every heading (rotation keeps dot products); the obstacle's vertices relative
+    # to the robot origin are w_i - r.
+    robot_extent = np.max(robot_shape.vertices @ robot_shape.edge_normals.T, axis=0)
+    for j in range(nx.shape[0]):
+        lowest = np.min(nx[j] * wx + ny[j] * wy, axis=0)  # (K_o, M) -> (M,)
+        lowest -= nx[j] * rx + ny[j] * ry
+        separated |= lowest > robot_extent[j]
+    # Obstacle axis k (fixed): the robot's vertices relative to the obstacle centre are
+    # r + R v_i.
+    normals = obstacle.edge_normals
+    obstacle_extent = np.max(w @ normals.T, axis=0)
+    for (mx, my), extent in zip(normals, obstacle_extent, strict=True):
+        lowest = np.min(mx * ox + my * oy, axis=0)  # (K_r, M) -> (M,)
+        lowest += mx * rx + my * ry
+        separated |= lowest > extent
+    return ~separated
+
+
+__all__ = ["PosedRobot", "sampled_collisions", "sampled_collisions_fcl", "signed_distance"]

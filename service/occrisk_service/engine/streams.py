@@ -1,0 +1,101 @@
+"""Random streams of a Monte Carlo run: one ``numpy.random.SeedSequence`` per role.
+
+Every source of randomness draws from its own stream, derived from the run's seed,
+the role and, for an object of the world, its id:
+
+    SeedSequence(seed, spawn_key=(role, id_key, block))
+
+Roles are the initial state, the uncertain parameters, the control noise, the process
+noise, each obstacle's centre and each grid's cells. Samples are drawn in fixed
+blocks of :data:`BLOCK_SAMPLES` trajectories, and block ``b`` of every role has its
+own generator, so
+
+- a number depends only on (seed, number of samples, role, id, sample, step): how
+  the run is chunked in memory never changes a result;
+- removing or adding an unrelated object leaves every other stream unchanged;
+- two candidate trajectories evaluated with the same seed share their noise
+  (common random numbers), so their difference has low variance; step t's noise is
+  the same whatever the horizon.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Trajectories per generator block (a number depends on the block, not on chunking).
+BLOCK_SAMPLES = 256
+
+INITIAL_STATE = 1
+PARAMETERS = 2
+CONTROL_NOISE = 3
+PROCESS_NOISE = 4
+OBSTACLE = 5
+GRID = 6
+
+
+def id_key(object_id: str) -> int:
+    """A stable 64-bit integer for an object id (its stream does not depend on order)."""
+    return int.from_bytes(hashlib.sha256(object_id.encode()).digest()[:8], "little")
+
+
+@dataclass(frozen=True)
+class Streams:
+    """The streams of a run with ``seed`` in [0, 2**63)."""
+
+    seed: int
+
+    def generator(self, role: int, block: int, object_id: str | None = None) -> np.random.Generator:
+        """PCG64 generator of ``role`` (and object) for sample block ``block``."""
+        key = (role, 0 if object_id is None else id_key(object_id), block)
+        return np.random.Generator(
+            np.random.PCG64(np.random.SeedSequence(self.seed, spawn_key=key))
+        )
+
+    def grid_seed(self, object_id: str) -> int:
+        """Seed in [0, 2**64) of a grid's counter-based cell draws (one per run and grid,
+        shared by every block: cell c of sample s is a pure function of the seed, s and c)."""
+        sequence = np.random.SeedSequence(self.seed, spawn_key=(GRID, id_key(object_id)))
+        return int(sequence.generate_state(1, np.uint64)[0])
+
+    def standard_normal(
+        self, role: int, start: int, stop: int, width: int, object_id: str | None = None
+    ) -> np.ndarray:
+        """Standard normals (stop - start, width) of samples [start, stop), one row per
+        sample, drawn once per sample (initial state, parameters, obstacle centres).
+
+        ``start`` must be a multiple of :data:`BLOCK_SAMPLES`.
+        """
+        return np.concatenate(
+            [
+                self.generator(role, b, object_id).standard_normal((size, width))
+                for b, size in _blocks(start, stop)
+            ]
+        )
+
+
+@dataclass
+class StepNoise:
+    """Per-step noise of samples [start, stop): ``next(width)`` returns the standard
+    normals (stop - start, width) of the next step, each block from its own stream."""
+
+    generators: list[tuple[np.random.Generator, int]]
+
+    @classmethod
+    def of(cls, streams: Streams, role: int, start: int, stop: int) -> StepNoise:
+        return cls([(streams.generator(role, b), size) for b, size in _blocks(start, stop)])
+
+    def next(self, width: int) -> np.ndarray:
+        return np.concatenate([g.standard_normal((size, width)) for g, size in self.generators])
+
+
+def _blocks(start: int, stop: int) -> list[tuple[int, int]]:
+    """(block index, samples used from it) covering [start, stop)."""
+    if start % BLOCK_SAMPLES:
+        raise ValueError(f"start must be a multiple of {BLOCK_SAMPLES}, got {start}")
+    out = []
+    for first in range(start, stop, BLOCK_SAMPLES):
+        out.append((first // BLOCK_SAMPLES, min(BLOCK_SAMPLES, stop - first)))
+    return out

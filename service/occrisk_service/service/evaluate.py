@@ -1,0 +1,216 @@
+"""The orchestration of every request: parse wire models into engine objects, check the
+limits and the cost model, run the engine, build the response.
+
+The HTTP routes, ``occrisk assess --local`` and :class:`occrisk.LocalRiskClient` all
+call :class:`RiskService`; none of them does more than parse and hand over.
+"""
+
+from __future__ import annotations
+
+import secrets
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from occrisk import wire
+
+from .. import __version__
+from ..engine import risk as engine_risk
+from ..engine.cost import WorkEstimate, work_estimate
+from ..engine.errors import InvalidInputError
+from ..engine.risk import MonteCarloOptions, RiskReport, Robot, Sensor, World
+from . import catalog, convert, responses
+from .cost import check, check_work
+from .settings import Settings
+from .worlds import WorldCache
+
+Loc = convert.Loc
+Progress = Callable[[float], None]
+
+
+@dataclass(frozen=True, eq=False)
+class _Job:
+    """One candidate, converted: robot, controls and where its fields are in the request."""
+
+    id: str
+    robot: Robot
+    controls: np.ndarray
+    controls_loc: Loc
+
+
+@dataclass(eq=False)
+class RiskService:
+    """The service: settings, the stored worlds and, for an in-process caller, a
+    progress callback (the completed fraction of a /v1/risk Monte Carlo run)."""
+
+    settings: Settings = field(default_factory=Settings)
+    worlds: WorldCache | None = None
+    progress: Progress | None = None
+
+    def __post_init__(self) -> None:
+        if self.worlds is None:
+            self.worlds = WorldCache(self.settings.world_cache_bytes)
+
+    # -- the operations ------------------------------------------------------------
+
+    def risk(self, request: wire.RiskRequest) -> wire.RiskResponse:
+        """Per-state and trajectory collision risk of one candidate (``POST /v1/risk``)."""
+        self._check_robot_request(request.robot, request.controls, request.sensors)
+        options = self._monte_carlo(request.monte_carlo)
+        world = self._world_of_risk_request(request)
+        robot = convert.robot_of(request.robot)
+        job = _Job("", robot, convert.controls_of(request.controls, robot), ("body", "controls"))
+        self._check_work([job], world, options)
+        sensors = convert.sensors_of(request.sensors)
+        report = self._assess(job, world, sensors, options, self.progress, {})
+        return responses.risk_response(report)
+
+    def risk_batch(self, request: wire.BatchRequest) -> wire.BatchResponse:
+        """Many candidates against one world (``POST /v1/risk/batch``); every candidate
+        uses the same seed, hence the same random streams (common random numbers)."""
+        check("max_candidates", len(request.candidates), self.settings.max_candidates)
+        for k, candidate in enumerate(request.candidates):
+            loc: Loc = ("body", "candidates", k)
+            robot_spec = candidate.robot or request.robot
+            if robot_spec is None:
+                raise InvalidInputError(
+                    "no robot: give a default robot for the batch or one per candidate",
+                    (*loc, "robot"),
+                )
+            self._check_robot_request(robot_spec, candidate.controls, request.sensors)
+        convert.distinct_ids([c.id for c in request.candidates], ("body", "candidates"))
+        options = self._monte_carlo(request.monte_carlo)
+        world = self._resolve_world(request.world, ("body", "world"))
+        default = None if request.robot is None else convert.robot_of(request.robot)
+        jobs = []
+        for k, candidate in enumerate(request.candidates):
+            loc = ("body", "candidates", k)
+            robot = default
+            robot_loc: Loc = ("body", "robot")
+            if candidate.robot is not None:
+                robot, robot_loc = (
+                    convert.robot_of(candidate.robot, (*loc, "robot")),
+                    (*loc, "robot"),
+                )
+            assert robot is not None  # checked above
+            controls = convert.controls_of(candidate.controls, robot, (*loc, "controls"), robot_loc)
+            jobs.append(_Job(candidate.id, robot, controls, (*loc, "controls")))
+        self._check_work(jobs, world, options)
+        sensors = convert.sensors_of(request.sensors)
+        paths = {"obstacles": ("body", "world", "obstacles"), "grids": ("body", "world", "grids")}
+        results = [
+            responses.candidate_result(
+                job.id, self._assess(job, world, sensors, options, None, paths), request.detail
+            )
+            for job in jobs
+        ]
+        return wire.BatchResponse(results=results)
+
+    def propagate(self, request: wire.PropagateRequest) -> wire.PropagateResponse:
+        """Analytic belief and predicted measurements (``POST /v1/propagate``)."""
+        self._check_robot_request(request.robot, request.controls, request.sensors)
+        robot = convert.robot_of(request.robot)
+        controls = convert.controls_of(request.controls, robot)
+        sensors = convert.sensors_of(request.sensors)
+        with convert.relocated({}):
+            return responses.propagate_response(engine_risk.predict(robot, controls, sensors))
+
+    def put_world(self, world: wire.World) -> wire.WorldStored:
+        """Store a world (``POST /v1/worlds``); its ref is its content hash."""
+        self._check_world(world)
+        ref = wire.world_ref(world)
+        assert self.worlds is not None
+        if ref not in self.worlds:
+            self.worlds.put(ref, convert.world_of(world))
+        return wire.WorldStored(ref=ref, obstacles=len(world.obstacles), grids=len(world.grids))
+
+    @staticmethod
+    def models() -> wire.ModelsResponse:
+        """Motion models with their state, control and parameter names; shapes; sensors."""
+        return catalog.models_response()
+
+    @staticmethod
+    def health() -> wire.HealthResponse:
+        """Liveness: the service answers."""
+        return wire.HealthResponse(status="ok", version=__version__)
+
+    # -- the steps -----------------------------------------------------------------
+
+    def _check_robot_request(
+        self,
+        robot: wire.Robot,
+        controls: Sequence[Sequence[float]],
+        sensors: Sequence[wire.Sensor],
+    ) -> None:
+        """Structural limits that need no conversion: refused before any is done."""
+        check("max_steps", len(controls), self.settings.max_steps)
+        check("max_state_dim", len(robot.belief.mean), self.settings.max_state_dim)
+        landmarks = sum(len(s.landmarks) for s in sensors)
+        check("max_landmarks", landmarks, self.settings.max_landmarks)
+
+    def _check_world(self, world: wire.World) -> None:
+        check("max_objects", len(world.obstacles) + len(world.grids), self.settings.max_objects)
+        for g in world.grids:
+            check("max_grid_cells", g.width * g.height, self.settings.max_grid_cells)
+
+    def _world_of_risk_request(self, request: wire.RiskRequest) -> World:
+        if request.world is None:
+            inline = wire.World(obstacles=request.obstacles, grids=request.grids)
+            self._check_world(inline)
+            return convert.world_of(inline)
+        if request.obstacles or request.grids:
+            raise InvalidInputError(
+                "give obstacles and grids inline or as world, not both", ("body", "world")
+            )
+        return self._resolve_world(request.world, ("body", "world"))
+
+    def _resolve_world(self, spec: wire.World | wire.WorldRef, loc: Loc) -> World:
+        if isinstance(spec, wire.WorldRef):
+            assert self.worlds is not None
+            return self.worlds.get(spec.ref)
+        self._check_world(spec)
+        return convert.world_of(spec, loc)
+
+    def _monte_carlo(self, spec: wire.MonteCarlo | None) -> MonteCarloOptions | None:
+        if spec is None:
+            return None
+        check("max_samples", spec.samples, self.settings.max_samples)
+        seed = secrets.randbits(63) if spec.seed is None else spec.seed
+        return MonteCarloOptions(spec.samples, seed)
+
+    def _check_work(
+        self, jobs: Sequence[_Job], world: World, options: MonteCarloOptions | None
+    ) -> None:
+        """The cost model over every candidate, before any engine work."""
+        total = WorkEstimate()
+        for job in jobs:
+            total = total + work_estimate(
+                job.robot.shape,
+                steps=job.controls.shape[0],
+                state_dim=job.robot.model.n_state,
+                samples=0 if options is None else options.samples,
+                obstacles=[o.shape for o in world.obstacles],
+                grids=[g.grid for g in world.grids],
+            )
+        check_work(total, self.settings)
+
+    @staticmethod
+    def _assess(
+        job: _Job,
+        world: World,
+        sensors: Sequence[Sensor],
+        options: MonteCarloOptions | None,
+        progress: Progress | None,
+        paths: Mapping[str, Loc],
+    ) -> RiskReport:
+        # Engine errors name engine fields (e.g. ("obstacles", 0)); give them request paths.
+        with convert.relocated({"controls": job.controls_loc, **paths}):
+            return engine_risk.assess(
+                job.robot,
+                job.controls,
+                world,
+                sensors=sensors,
+                monte_carlo=options,
+                progress=progress,
+            )

@@ -1,0 +1,143 @@
+"""Engine reports -> wire response models."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from occrisk import wire
+
+from ..engine import risk
+
+
+def _list(a: np.ndarray | None) -> list | None:
+    return None if a is None else np.asarray(a, dtype=float).tolist()
+
+
+def _belief(report: risk.PropagationReport | risk.RiskReport) -> wire.BeliefOut:
+    b = report.belief
+    mc = getattr(report, "monte_carlo", None)
+    return wire.BeliefOut(
+        mean=b.mean.tolist(),
+        cov=b.cov.tolist(),
+        method="exact" if b.exact else "linearized",
+        monte_carlo=None
+        if mc is None
+        else wire.Moments(mean=mc.mean.tolist(), cov=mc.cov.tolist()),
+    )
+
+
+def _measurements(report: risk.PropagationReport | risk.RiskReport) -> list[wire.MeasurementOut]:
+    return [
+        wire.MeasurementOut(
+            sensor=m.sensor, landmark=m.landmark, mean=m.mean.tolist(), cov=m.cov.tolist()
+        )
+        for m in report.measurements
+    ]
+
+
+def _p_collision(s: risk.CollisionSeries) -> wire.PCollision:
+    return wire.PCollision(
+        analytic=s.analytic.tolist(),
+        analytic_method=s.analytic_method,
+        analytic_kind=s.analytic_kind,
+        analytic_lower_bound=_list(s.analytic_lower_bound),
+        monte_carlo=_list(s.monte_carlo),
+        monte_carlo_ci95=_list(s.monte_carlo_ci95),
+    )
+
+
+def propagate_response(report: risk.PropagationReport) -> wire.PropagateResponse:
+    return wire.PropagateResponse(
+        times=report.times.tolist(), belief=_belief(report), measurements=_measurements(report)
+    )
+
+
+def risk_fields(report: risk.RiskReport) -> dict[str, Any]:
+    """The fields of a /v1/risk response (also those of a full batch result)."""
+    t = report.trajectory
+    mc = report.monte_carlo
+    return dict(
+        times=report.times.tolist(),
+        belief=_belief(report),
+        measurements=_measurements(report),
+        obstacles=[
+            wire.ObstacleRisk(
+                id=o.id,
+                relative=wire.Relative(mean=o.relative_mean.tolist(), cov=o.relative_cov.tolist()),
+                p_collision=_p_collision(o.p_collision),
+            )
+            for o in report.obstacles
+        ],
+        grids=[
+            wire.GridRisk(id=g.id, p_collision=_p_collision(g.p_collision)) for g in report.grids
+        ],
+        trajectory=_trajectory(t),
+        monte_carlo=None
+        if mc is None
+        else wire.MonteCarloOut(samples=mc.samples, seed=mc.seed, fcl_queries=mc.fcl_queries),
+    )
+
+
+def _trajectory(t: risk.TrajectoryRisk) -> wire.TrajectoryRisk:
+    return wire.TrajectoryRisk(
+        p_collision=wire.TrajectoryPCollision(
+            upper_bound=t.upper_bound,
+            upper_bound_method=t.upper_bound_method,
+            lower_bound=t.lower_bound,
+            lower_bound_method=t.lower_bound_method,
+            monte_carlo=t.monte_carlo,
+            monte_carlo_ci95=None if t.monte_carlo_ci95 is None else list(t.monte_carlo_ci95),
+        )
+    )
+
+
+def risk_response(report: risk.RiskReport) -> wire.RiskResponse:
+    return wire.RiskResponse(**risk_fields(report))
+
+
+def _peak(times: np.ndarray, s: risk.CollisionSeries) -> wire.Peak:
+    """Each method's largest per-state value, at the first state that attains it."""
+    a = int(np.argmax(s.analytic))
+    peak = wire.Peak(
+        analytic=float(s.analytic[a]),
+        analytic_kind=s.analytic_kind,
+        analytic_time=float(times[a]),
+    )
+    if s.monte_carlo is not None and s.monte_carlo_ci95 is not None:
+        k = int(np.argmax(s.monte_carlo))
+        peak.monte_carlo = float(s.monte_carlo[k])
+        peak.monte_carlo_ci95 = s.monte_carlo_ci95[k].tolist()
+        peak.monte_carlo_time = float(times[k])
+    return peak
+
+
+def peaks(report: risk.RiskReport) -> list[wire.ObjectPeak]:
+    """Each obstacle's and grid's peak per-state collision probability, in request order."""
+    out = [
+        wire.ObjectPeak(id=o.id, object="obstacle", peak=_peak(report.times, o.p_collision))
+        for o in report.obstacles
+    ]
+    out += [
+        wire.ObjectPeak(id=g.id, object="grid", peak=_peak(report.times, g.p_collision))
+        for g in report.grids
+    ]
+    return out
+
+
+def candidate_result(
+    candidate_id: str, report: risk.RiskReport, detail: str
+) -> wire.CandidateRisk | wire.CandidateSummary:
+    """A batch result: the whole response (``full``) or the summary."""
+    if detail == "full":
+        return wire.CandidateRisk(id=candidate_id, peaks=peaks(report), **risk_fields(report))
+    mc = report.monte_carlo
+    return wire.CandidateSummary(
+        id=candidate_id,
+        trajectory=_trajectory(report.trajectory),
+        peaks=peaks(report),
+        monte_carlo=None
+        if mc is None
+        else wire.MonteCarloOut(samples=mc.samples, seed=mc.seed, fcl_queries=mc.fcl_queries),
+    )

@@ -1,0 +1,60 @@
+"""The cost model: terms grow as the work does, and the dominant one is named."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from occrisk_service.engine.cost import SECONDS_PER_UNIT, WorkEstimate, work_estimate
+from occrisk_service.engine.grid import OccupancyGrid
+from occrisk_service.engine.shapes import Circle, rectangle
+
+CIRCLE, ROBOT = Circle(0.3), Circle(0.2)
+
+
+def estimate(samples=1000, steps=20, obstacles=(CIRCLE,), grids=(), shape=ROBOT):
+    return work_estimate(
+        shape, steps=steps, state_dim=3, samples=samples, obstacles=obstacles, grids=grids
+    )
+
+
+def grid(resolution: float) -> OccupancyGrid:
+    return OccupancyGrid(np.zeros(2), resolution, 4, 4, np.zeros(16))
+
+
+@pytest.mark.parametrize(
+    ("change", "term", "factor"),
+    [
+        ({"samples": 2000}, "sample_states", 2.0),
+        ({"samples": 2000}, "collision_tests", 2.0),
+        ({"steps": 41}, "sample_states", 2.0),
+        ({"steps": 41}, "analytic_evaluations", 2.0),
+        ({"obstacles": (Circle(0.3),) * 2}, "collision_tests", 2.0),
+        ({"obstacles": (Circle(0.3),) * 2}, "analytic_evaluations", 2.0),
+    ],
+)
+def test_terms_are_linear_in_samples_states_and_objects(change, term, factor):
+    assert estimate(**change).terms[term] == pytest.approx(factor * estimate().terms[term])
+
+
+def test_polygons_cost_more_than_circles():
+    circles = estimate()
+    boxes = estimate(shape=rectangle(0.5, 0.3), obstacles=(rectangle(0.4, 0.4),))
+    assert boxes.terms["collision_tests"] > 10 * circles.terms["collision_tests"]
+    assert boxes.terms["analytic_evaluations"] > 10 * circles.terms["analytic_evaluations"]
+
+
+def test_fine_grids_dominate_and_tiny_cells_are_infinite_work():
+    fine = estimate(grids=(grid(0.005),))
+    assert fine.dominant() == "grid_cell_tests"
+    assert fine.seconds() > estimate(grids=(grid(0.05),)).seconds()
+    assert estimate(grids=(grid(1e-308),)).seconds() == float("inf")
+
+
+def test_estimates_add_term_by_term():
+    a, b = estimate(), estimate(samples=0)
+    total = a + b
+    assert total.terms["sample_states"] == a.terms["sample_states"]
+    assert total.seconds() == pytest.approx(a.seconds() + b.seconds())
+    assert (WorkEstimate() + a).terms == a.terms
+    assert set(a.terms) == set(SECONDS_PER_UNIT)
