@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .disc import p_disc
+from .errors import InvalidInputError
 from .region import minkowski_sum, p_convex_polygon, p_rounded_polygon_bounds
 from .shapes import Circle, Polygon, Shape, bounding_radius, inscribed_radius
 
@@ -92,6 +93,66 @@ def relative_position(
         Sigma_p + Sigma_c (robot and obstacle independent).
     """
     return position_mean - obstacle.mean, position_cov + obstacle.cov
+
+
+def analytic_collisions(
+    robot_shape: Shape,
+    relative_means: list[FloatArray],
+    relative_covs: list[FloatArray],
+    obstacles: list[Obstacle],
+    *,
+    robot_turns: bool,
+) -> list[AnalyticCollision]:
+    """:func:`analytic_collision` for every obstacle, with the exact disc integrals of
+    all circle pairs evaluated in one vectorized call.
+
+    Parameters
+    ----------
+    robot_shape : Shape
+    relative_means, relative_covs : lists of arrays (T+1, 2) and (T+1, 2, 2)
+        The relative position's moments for each obstacle.
+    obstacles : list of Obstacle
+    robot_turns : bool
+
+    Returns
+    -------
+    list of AnalyticCollision
+        In the order of ``obstacles``.
+    """
+    discs = [
+        k
+        for k, o in enumerate(obstacles)
+        if isinstance(robot_shape, Circle) and isinstance(o.shape, Circle)
+    ]
+    out: dict[int, AnalyticCollision] = {}
+    if discs:
+        radius = [_summed_radius(robot_shape, obstacles[k].shape) for k in discs]
+        states = relative_means[discs[0]].shape[0]
+        try:
+            values = p_disc(
+                np.concatenate([relative_means[k] for k in discs]),
+                np.concatenate([relative_covs[k] for k in discs]),
+                np.repeat(radius, states),
+            ).reshape(len(discs), states)
+        except InvalidInputError:
+            values = None  # find the obstacle at fault below, one by one
+        if values is not None:
+            for k, value in zip(discs, values, strict=True):
+                out[k] = AnalyticCollision(value, "exact", EXACT_DISC_METHOD, None)
+    for k, o in enumerate(obstacles):
+        if k not in out:
+            try:
+                out[k] = analytic_collision(
+                    robot_shape, relative_means[k], relative_covs[k], o, robot_turns=robot_turns
+                )
+            except InvalidInputError as exc:
+                raise InvalidInputError(exc.message, (k,)) from None
+    return [out[k] for k in range(len(obstacles))]
+
+
+def _summed_radius(a: Shape, b: Shape) -> float:
+    assert isinstance(a, Circle) and isinstance(b, Circle)
+    return a.radius + b.radius
 
 
 def analytic_collision(

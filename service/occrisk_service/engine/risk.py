@@ -29,7 +29,7 @@ from .gaussian import covariance_factor
 from .geometry import PosedRobot, sampled_collisions
 from .intervals import wilson_interval
 from .motion import MotionModel
-from .obstacles import Obstacle, analytic_collision, relative_position
+from .obstacles import Obstacle, analytic_collisions, relative_position
 from .propagation import Belief, Uncertainty, propagate
 from .sampling import MomentAccumulator, StreamDraws, simulate
 from .sensors import RangeBearingSensor, range_bearing
@@ -378,18 +378,22 @@ def assess(
     prediction = predict(robot, controls, sensors)
     belief = prediction.belief
     turns = robot.model.heading_index is not None
-    obstacle_analytic = []
-    for i, obstacle in enumerate(obstacles):
-        rel_mean, rel_cov = relative_position(belief.position_mean, belief.position_cov, obstacle)
-        try:
-            analytic = analytic_collision(
-                robot.shape, rel_mean, rel_cov, obstacle, robot_turns=turns
-            )
-        except InvalidInputError as exc:
-            raise InvalidInputError(
-                f"relative position to this obstacle: {exc.message}", ("obstacles", i)
-            ) from None
-        obstacle_analytic.append((rel_mean, rel_cov, analytic))
+    relative = [
+        relative_position(belief.position_mean, belief.position_cov, o) for o in obstacles
+    ]
+    try:
+        analytic = analytic_collisions(
+            robot.shape,
+            [mean for mean, _ in relative],
+            [cov for _, cov in relative],
+            list(obstacles),
+            robot_turns=turns,
+        )
+    except InvalidInputError as exc:
+        raise InvalidInputError(
+            f"relative position to this obstacle: {exc.message}", ("obstacles", *exc.loc)
+        ) from None
+    obstacle_analytic = [(m, c, a) for (m, c), a in zip(relative, analytic, strict=True)]
     pose_mean, pose_cov = pose_moments(robot, belief)
     grid_analytic = [
         grid_mod.p_collision_gaussian(g.grid, robot.shape, pose_mean, pose_cov) for g in grids
