@@ -61,7 +61,9 @@ class Retry:
     - HTTP 503 Service Unavailable: the service (or a proxy in front of it) declined
       the request without processing it. A ``Retry-After`` of up to
       ``max_backoff`` seconds is honoured; a longer one is not waited for, and the
-      503 is raised as :class:`~occrisk.errors.ServerError`.
+      503 is raised as :class:`~occrisk.errors.ServerError`. A 503 saying the
+      request ran past the service's deadline (``deadline_exceeded``) is not
+      retried: it did compute, and would again.
 
     GET requests (``models``, ``health``) are also retried after a read timeout or a
     broken connection, since they are cheap and have no effect. POST requests are
@@ -161,10 +163,14 @@ def validated(request: RequestLike, model: type[M], *, drop: frozenset[str] = fr
     try:
         return model.model_validate(data)
     except pydantic.ValidationError as exc:
-        detail = [
-            wire.ErrorItem(loc=["body", *wire.field_loc(e["loc"])], msg=e["msg"], type=e["type"])
-            for e in exc.errors(include_url=False, include_context=False, include_input=False)
-        ]
+        detail = wire.capped(
+            [
+                wire.ErrorItem(
+                    loc=["body", *wire.field_loc(e["loc"])], msg=e["msg"], type=e["type"]
+                )
+                for e in exc.errors(include_url=False, include_context=False, include_input=False)
+            ]
+        )
         raise InvalidRequestError(None, detail) from exc
 
 
@@ -356,6 +362,8 @@ class BaseClient:
             )
             return self.retry.delay(attempt) if never_sent or harmless else None
         if response is not None and response.status_code == 503:
+            if b"deadline_exceeded" in response.content:
+                return None  # it computed until its deadline: the same request would too
             wait = self.retry.delay(attempt)
             after = _retry_after(response)
             if after is None:

@@ -119,5 +119,5 @@ class LocalRiskClient:
         try:
             return operation(request)
         except self._errors.OccriskError as exc:
-            status, detail = self._domain_error(exc)
-            raise status_error_of(status, detail) from exc
+            answer = self._domain_error(exc)
+            raise status_error_of(answer.status, answer.detail) from exc

@@ -20,13 +20,16 @@ from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
 #: beyond any physical robot, and small enough that squares and sums stay finite.
 MAX_MAGNITUDE = 1e15
 
-Finite = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False, le=MAX_MAGNITUDE)]
+# strict: true/false and "0.1" are not numbers (an int is).
+Finite = Annotated[
+    float, Field(strict=True, allow_inf_nan=False, ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)
+]
+Positive = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False, le=MAX_MAGNITUDE)]
 #: Sizes (radius, length, width; m): at least a nanometre, so probabilities stay
 #: representable next to positions of up to MAX_MAGNITUDE.
 MIN_SIZE = 1e-9
-Size = Annotated[float, Field(ge=MIN_SIZE, allow_inf_nan=False, le=MAX_MAGNITUDE)]
-Probability = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
+Size = Annotated[float, Field(strict=True, ge=MIN_SIZE, allow_inf_nan=False, le=MAX_MAGNITUDE)]
+Probability = Annotated[float, Field(strict=True, ge=0, le=1, allow_inf_nan=False)]
 Vector = list[Finite]
 Matrix = list[list[Finite]]
 OutMatrix = list[list[float]]
@@ -70,7 +73,7 @@ class UncertainParameters(_Model):
 
 
 class Circle(_Model):
-    type: Literal["circle"] = "circle"
+    type: Literal["circle"]
     radius: Size
 
 
@@ -78,7 +81,7 @@ class Rectangle(_Model):
     """``length`` along the body x axis, ``width`` along y, centred; ``yaw`` (rad) is a
     fixed rotation within the body frame (an obstacle's orientation)."""
 
-    type: Literal["rectangle"] = "rectangle"
+    type: Literal["rectangle"]
     length: Size
     width: Size
     yaw: Finite = 0.0
@@ -87,7 +90,7 @@ class Rectangle(_Model):
 class Polygon(_Model):
     """Convex polygon, vertices in the body frame (relative to the pose / centre)."""
 
-    type: Literal["polygon"] = "polygon"
+    type: Literal["polygon"]
     vertices: list[Point] = Field(min_length=3, max_length=64)
     yaw: Finite = 0.0
 
@@ -143,7 +146,7 @@ class Grid(_Model):
     width: int = Field(gt=0, strict=True)
     height: int = Field(gt=0, strict=True)
     probabilities: list[Probability] | None = None
-    occupancy: list[Annotated[int, Field(ge=-1, le=100)]] | None = None
+    occupancy: list[Annotated[int, Field(ge=-1, le=100, strict=True)]] | None = None
     unknown_probability: Probability = 0.5
 
 
@@ -411,3 +414,16 @@ class ErrorResponse(_Model):
     """Body of every 4xx/5xx answer."""
 
     detail: list[ErrorItem]
+
+
+#: At most this many items in one error body; the last says how many there were.
+MAX_ERROR_ITEMS = 50
+
+
+def capped(items: list[ErrorItem]) -> list[ErrorItem]:
+    """The first :data:`MAX_ERROR_ITEMS` items; the last notes how many there were."""
+    if len(items) <= MAX_ERROR_ITEMS:
+        return items
+    last = items[MAX_ERROR_ITEMS - 1]
+    note = f" ({len(items)} problems in all; the first {MAX_ERROR_ITEMS} are listed)"
+    return [*items[: MAX_ERROR_ITEMS - 1], last.model_copy(update={"msg": last.msg + note})]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -316,3 +317,61 @@ def test_error_bodies_are_valid_json_with_nan_input(client, request_body):
     assert response.status_code == 422
     json.loads(response.text)  # strict JSON: no NaN literals echoed back
     assert "NaN" not in response.text and "Infinity" not in response.text
+
+
+JSON = {"content-type": "application/json"}
+
+
+@pytest.mark.parametrize(
+    "raw",
+    [
+        b'{"robot": "\xff\xfe"}',  # not UTF-8
+        b'{"controls": [[' + b"1" * 5000 + b"]]}",  # a 5000-digit literal
+        b"[" * 100_000,  # nesting deeper than any parser allows
+        b'{"controls": ' + b"[" * 100_000 + b"]" * 100_000 + b"}",
+    ],
+    ids=["bad-utf8", "huge-literal", "deep-nesting", "deep-in-controls"],
+)
+def test_unparseable_bodies_say_so_at_body(client, raw):
+    response = client.post("/v1/risk", content=raw, headers=JSON)
+    assert response.status_code == 400
+    item = response.json()["detail"][0]
+    assert item["loc"] == ["body"] and item["type"] == "json_invalid"
+    assert not re.search(r"\d{21}", response.text)
+
+
+@pytest.mark.parametrize("value", [True, "0.1", None])
+def test_numbers_are_strict(client, request_body, value):
+    request_body["robot"]["motion"]["dt"] = value
+    status, body = _post(client, request_body)
+    assert status == 422 and body["detail"][0]["loc"] == ["body", "robot", "motion", "dt"]
+
+
+def test_many_bad_values_give_at_most_fifty_items(client, request_body):
+    grid = request_body["grids"][0]
+    grid.pop("probabilities")
+    grid["occupancy"] = [255] * (grid["width"] * grid["height"])  # uint8 data: 255 = unknown
+    status, body = _post(client, request_body)
+    assert status == 422 and len(body["detail"]) == 50
+    assert f"{grid['width'] * grid['height']} problems in all" in body["detail"][-1]["msg"]
+
+
+@pytest.mark.parametrize("resolution", [1e-308, 1e-300, 1e-9])
+def test_absurdly_fine_grids_are_413_with_short_numbers(client, request_body, resolution):
+    request_body["grids"][0]["resolution"] = resolution
+    status, body = _post(client, request_body)
+    assert status == 413 and body["detail"][0]["loc"] == ["body", "max_work_seconds"]
+    assert not re.search(r"\d{21}", body["detail"][0]["msg"])
+
+
+@pytest.mark.parametrize("method", ["TRACE", "GET", "PUT", "DELETE"])
+def test_a_wrong_method_is_405_with_allow(client, method):
+    response = client.request(method, "/v1/risk")
+    assert response.status_code == 405 and response.headers["allow"] == "POST"
+    assert response.json()["detail"][0]["type"] == "http_error"
+
+
+def test_the_schema_requires_what_the_server_requires(client):
+    schemas = client.get("/openapi.json").json()["components"]["schemas"]
+    for shape in ("Circle", "Rectangle", "Polygon"):
+        assert "type" in schemas[shape]["required"], shape

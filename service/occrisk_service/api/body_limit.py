@@ -1,20 +1,25 @@
-"""ASGI middleware refusing request bodies over a size limit with 413, before parsing."""
+"""ASGI middleware reading the request body before any parsing: over the size limit
+is 413 (by Content-Length up front, or counted while streaming, since chunked uploads
+have none); a body that does not arrive within the timeout is 408 and the
+connection is closed."""
 
 from __future__ import annotations
 
-import json
-from typing import Any
+import asyncio
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from ..service.errors import error_item
+from .errors import send_error
+
 
 class BodySizeLimit:
-    """Reject bodies larger than ``max_bytes``: by Content-Length up front, and by
-    counting while streaming (chunked uploads have no Content-Length)."""
+    """Refuse bodies larger than ``max_bytes`` or slower than ``timeout_s``."""
 
-    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+    def __init__(self, app: ASGIApp, max_bytes: int, timeout_s: float) -> None:
         self.app = app
         self.max_bytes = max_bytes
+        self.timeout_s = timeout_s
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -23,23 +28,30 @@ class BodySizeLimit:
         headers = dict(scope.get("headers") or [])
         length = headers.get(b"content-length")
         if length is not None and length.isdigit() and int(length) > self.max_bytes:
-            await self._refuse(send)
+            await self._too_large(send)
             return
         # Buffer the body (it is parsed whole anyway), counting as it arrives.
         chunks: list[bytes] = []
         received = 0
-        while True:
-            message = await receive()
-            if message["type"] != "http.request":
-                break
-            chunk = message.get("body", b"")
-            received += len(chunk)
-            if received > self.max_bytes:
-                await self._refuse(send)
-                return
-            chunks.append(chunk)
-            if not message.get("more_body", False):
-                break
+        try:
+            async with asyncio.timeout(self.timeout_s):
+                while True:
+                    message = await receive()
+                    if message["type"] != "http.request":
+                        break
+                    chunk = message.get("body", b"")
+                    received += len(chunk)
+                    if received > self.max_bytes:
+                        await self._too_large(send)
+                        return
+                    chunks.append(chunk)
+                    if not message.get("more_body", False):
+                        break
+        except TimeoutError:
+            msg = f"the request body did not arrive within body_timeout_s = {self.timeout_s:g} s"
+            item = error_item(["body"], msg, "body_timeout")
+            await send_error(send, 408, [item], {"connection": "close"})
+            return
         body = b"".join(chunks)
         replayed = False
 
@@ -52,25 +64,6 @@ class BodySizeLimit:
 
         await self.app(scope, replay, send)
 
-    async def _refuse(self, send: Send) -> None:
-        body: dict[str, Any] = {
-            "detail": [
-                {
-                    "loc": ["body"],
-                    "msg": f"request body exceeds max_body_bytes = {self.max_bytes}",
-                    "type": "limit_exceeded",
-                }
-            ]
-        }
-        payload = json.dumps(body).encode()
-        await send(
-            {
-                "type": "http.response.start",
-                "status": 413,
-                "headers": [
-                    (b"content-type", b"application/json"),
-                    (b"content-length", str(len(payload)).encode()),
-                ],
-            }
-        )
-        await send({"type": "http.response.body", "body": payload})
+    async def _too_large(self, send: Send) -> None:
+        msg = f"request body exceeds max_body_bytes = {self.max_bytes}"
+        await send_error(send, 413, [error_item(["body"], msg, "limit_exceeded")])

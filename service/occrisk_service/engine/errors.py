@@ -62,6 +62,17 @@ class WorldNotFoundError(OccriskError):
         self.ref = ref
 
 
+class DeadlineExceededError(OccriskError):
+    """The computation ran past the request deadline and was stopped between chunks."""
+
+    def __init__(self, deadline_s: float) -> None:
+        super().__init__(
+            f"the request ran past its deadline of deadline_s = {_number(deadline_s)} s and was "
+            "stopped; ask for fewer samples, steps or candidates"
+        )
+        self.deadline_s = deadline_s
+
+
 def _number(x: float) -> str:
     """An integer as is, up to 15 digits; anything else with 4 significant digits."""
     if float(x).is_integer() and abs(x) < 1e15:

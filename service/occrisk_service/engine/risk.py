@@ -24,6 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import grid as grid_mod
+from .deadline import Deadline
+from .deadline import check as check_deadline
 from .errors import InvalidInputError
 from .gaussian import covariance_factor
 from .geometry import PosedRobot, sampled_collisions
@@ -302,6 +304,7 @@ def monte_carlo_run(
     world: World,
     options: MonteCarloOptions,
     progress: Callable[[float], None] | None = None,
+    deadline: Deadline | None = None,
 ) -> tuple[_Counts, MonteCarloSummary]:
     """Sample whole trajectories in chunks and count collisions.
 
@@ -321,6 +324,7 @@ def monte_carlo_run(
     moments = MomentAccumulator()
     size = chunk_samples(steps)
     for start in range(0, n, size):
+        check_deadline(deadline)
         stop = min(n, start + size)
         states, _ = simulate(
             robot.model, robot.uncertainty, controls, StreamDraws(streams, start, stop)
@@ -359,6 +363,7 @@ def assess(
     sensors: Sequence[Sensor] = (),
     monte_carlo: MonteCarloOptions | None = None,
     progress: Callable[[float], None] | None = None,
+    deadline: Deadline | None = None,
 ) -> RiskReport:
     """Per-step and whole-trajectory collision risk of one candidate trajectory.
 
@@ -373,14 +378,14 @@ def assess(
         None computes the analytic answers only.
     progress : callable, optional
         Called with the completed fraction in [0, 1] during Monte Carlo.
+    deadline : Deadline, optional
+        Checked between objects and Monte Carlo chunks (DeadlineExceededError).
     """
     obstacles, grids = world.obstacles, world.grids
     prediction = predict(robot, controls, sensors)
     belief = prediction.belief
     turns = robot.model.heading_index is not None
-    relative = [
-        relative_position(belief.position_mean, belief.position_cov, o) for o in obstacles
-    ]
+    relative = [relative_position(belief.position_mean, belief.position_cov, o) for o in obstacles]
     try:
         analytic = analytic_collisions(
             robot.shape,
@@ -395,9 +400,12 @@ def assess(
         ) from None
     obstacle_analytic = [(m, c, a) for (m, c), a in zip(relative, analytic, strict=True)]
     pose_mean, pose_cov = pose_moments(robot, belief)
-    grid_analytic = [
-        grid_mod.p_collision_gaussian(g.grid, robot.shape, pose_mean, pose_cov) for g in grids
-    ]
+    grid_analytic = []
+    for g in grids:
+        check_deadline(deadline)
+        grid_analytic.append(
+            grid_mod.p_collision_gaussian(g.grid, robot.shape, pose_mean, pose_cov)
+        )
 
     # A grid term is an estimate: raised by its error allowance it bounds the true value.
     # A grid with no possibly occupied cell is exactly 0 and needs none.
@@ -419,7 +427,7 @@ def assess(
     trajectory_mc: tuple[float, tuple[float, float]] | None = None
     if monte_carlo is not None:
         n = monte_carlo.samples
-        counts, summary = monte_carlo_run(robot, controls, world, monte_carlo, progress)
+        counts, summary = monte_carlo_run(robot, controls, world, monte_carlo, progress, deadline)
         obstacle_mc = [_monte_carlo_series(c, n) for c in counts.obstacles]
         grid_mc = [_monte_carlo_series(c, n) for c in counts.grids]
         lo, hi = wilson_interval(counts.any_hit, n)

@@ -18,9 +18,10 @@ from occrisk import wire
 from .. import __version__
 from ..engine import risk as engine_risk
 from ..engine.cost import WorkEstimate, work_estimate
+from ..engine.deadline import Deadline
 from ..engine.errors import InvalidInputError
 from ..engine.risk import MonteCarloOptions, RiskReport, Robot, Sensor, World
-from . import catalog, convert, responses
+from . import catalog, convert, responses, usage
 from .cost import check, check_work
 from .settings import Settings
 from .worlds import WorldCache
@@ -63,7 +64,8 @@ class RiskService:
         job = _Job("", robot, convert.controls_of(request.controls, robot), ("body", "controls"))
         self._check_work([job], world, options)
         sensors = convert.sensors_of(request.sensors)
-        report = self._assess(job, world, sensors, options, self.progress, {})
+        deadline = Deadline.after(self.settings.deadline_s)
+        report = self._assess(job, world, sensors, options, self.progress, {}, deadline)
         return responses.risk_response(report)
 
     def risk_batch(self, request: wire.BatchRequest) -> wire.BatchResponse:
@@ -99,9 +101,12 @@ class RiskService:
         self._check_work(jobs, world, options)
         sensors = convert.sensors_of(request.sensors)
         paths = {"obstacles": ("body", "world", "obstacles"), "grids": ("body", "world", "grids")}
+        deadline = Deadline.after(self.settings.deadline_s)
         results = [
             responses.candidate_result(
-                job.id, self._assess(job, world, sensors, options, None, paths), request.detail
+                job.id,
+                self._assess(job, world, sensors, options, None, paths, deadline),
+                request.detail,
             )
             for job in jobs
         ]
@@ -203,14 +208,23 @@ class RiskService:
         options: MonteCarloOptions | None,
         progress: Progress | None,
         paths: Mapping[str, Loc],
+        deadline: Deadline,
     ) -> RiskReport:
         # Engine errors name engine fields (e.g. ("obstacles", 0)); give them request paths.
         with convert.relocated({"controls": job.controls_loc, **paths}):
-            return engine_risk.assess(
+            report = engine_risk.assess(
                 job.robot,
                 job.controls,
                 world,
                 sensors=sensors,
                 monte_carlo=options,
                 progress=progress,
+                deadline=deadline,
             )
+        mc = report.monte_carlo
+        usage.record(
+            samples=0 if mc is None else mc.samples,
+            fcl_queries=0 if mc is None else mc.fcl_queries,
+            candidates=1,
+        )
+        return report

@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
+from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+def _cores() -> int:
+    return os.cpu_count() or 1
 
 
 class Settings(BaseSettings):
@@ -31,3 +39,29 @@ class Settings(BaseSettings):
     max_body_bytes: int = 64 * 1024 * 1024
     #: bytes of preprocessed worlds kept for /v1/worlds refs (least recently used go first).
     world_cache_bytes: int = 512 * 1024 * 1024
+
+    # -- operations ----------------------------------------------------------------
+    #: API keys, comma-separated; when set (here or in api_keys_file), every /v1 route
+    #: needs ``Authorization: Bearer <key>``.
+    api_keys: str = ""
+    #: a file with one API key per line (blank lines and # comments ignored).
+    api_keys_file: Path | None = None
+    #: origins allowed by CORS, comma-separated (none by default: CORS closed).
+    cors_origins: str = ""
+    #: requests computing at once; more wait in the queue.
+    max_concurrent: int = Field(default_factory=_cores, ge=1)
+    #: requests waiting for a computing slot; beyond, 503 with Retry-After at once.
+    max_queue: int = Field(default_factory=_cores, ge=0)
+    #: seconds a request may compute (the engine checks between chunks); then 503.
+    deadline_s: float = Field(default=30.0, gt=0)
+    #: seconds for the whole request body to arrive; then 408 and the connection closes.
+    body_timeout_s: float = Field(default=30.0, gt=0)
+
+    def keys(self) -> frozenset[str]:
+        """The accepted API keys (empty: no authentication)."""
+        keys = {k.strip() for k in self.api_keys.split(",")}
+        if self.api_keys_file is not None:
+            for line in self.api_keys_file.read_text().splitlines():
+                if line.strip() and not line.lstrip().startswith("#"):
+                    keys.add(line.strip())
+        return frozenset(k for k in keys if k)

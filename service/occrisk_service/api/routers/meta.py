@@ -1,4 +1,4 @@
-"""GET /v1/models and GET /healthz."""
+"""GET /v1/models."""
 
 from __future__ import annotations
 
@@ -6,18 +6,14 @@ from fastapi import APIRouter
 
 from occrisk import wire
 
-from .deps import Service
+from .deps import Service, errors
 
-router = APIRouter()
+router = APIRouter(prefix="/v1", tags=["meta"])
 
 
-@router.get("/v1/models", response_model=wire.ModelsResponse, tags=["meta"], operation_id="models")
+@router.get(
+    "/models", response_model=wire.ModelsResponse, responses=errors(401), operation_id="models"
+)
 def get_models(service: Service) -> wire.ModelsResponse:
     """Motion models with their state, control and parameter names; shapes; sensors."""
     return service.models()
-
-
-@router.get("/healthz", response_model=wire.HealthResponse, tags=["meta"], operation_id="health")
-def healthz(service: Service) -> wire.HealthResponse:
-    """Liveness: the service answers."""
-    return service.health()

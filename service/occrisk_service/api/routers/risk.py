@@ -6,14 +6,14 @@ from fastapi import APIRouter
 
 from occrisk import wire
 
-from .deps import Service, errors
+from .deps import COMPUTE_ERRORS, Service
 
 router = APIRouter(prefix="/v1", tags=["risk"])
 
 
 # Plain `def`: the numerics are CPU-bound and run in the thread pool.
 @router.post(
-    "/risk", response_model=wire.RiskResponse, responses=errors(404, 413, 422), operation_id="risk"
+    "/risk", response_model=wire.RiskResponse, responses=COMPUTE_ERRORS, operation_id="risk"
 )
 def post_risk(request: wire.RiskRequest, service: Service) -> wire.RiskResponse:
     """Per-step and whole-trajectory collision probabilities, analytic and Monte Carlo."""
@@ -23,7 +23,7 @@ def post_risk(request: wire.RiskRequest, service: Service) -> wire.RiskResponse:
 @router.post(
     "/risk/batch",
     response_model=wire.BatchResponse,
-    responses=errors(404, 413, 422),
+    responses=COMPUTE_ERRORS,
     operation_id="risk_batch",
 )
 def post_risk_batch(request: wire.BatchRequest, service: Service) -> wire.BatchResponse:
@@ -34,7 +34,7 @@ def post_risk_batch(request: wire.BatchRequest, service: Service) -> wire.BatchR
 @router.post(
     "/propagate",
     response_model=wire.PropagateResponse,
-    responses=errors(413, 422),
+    responses=COMPUTE_ERRORS,
     operation_id="propagate",
 )
 def post_propagate(request: wire.PropagateRequest, service: Service) -> wire.PropagateResponse:

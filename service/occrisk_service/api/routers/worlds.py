@@ -6,7 +6,7 @@ from fastapi import APIRouter
 
 from occrisk import wire
 
-from .deps import Service, errors
+from .deps import COMPUTE_ERRORS, Service
 
 router = APIRouter(prefix="/v1", tags=["worlds"])
 
@@ -14,7 +14,7 @@ router = APIRouter(prefix="/v1", tags=["worlds"])
 @router.post(
     "/worlds",
     response_model=wire.WorldStored,
-    responses=errors(413, 422),
+    responses=COMPUTE_ERRORS,
     operation_id="put_world",
 )
 def post_world(world: wire.World, service: Service) -> wire.WorldStored:
