@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml client/pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/uvicorn occrisk_service.api.app:create_app --factory --host $(HOST) --port $(PORT)
+	$(BIN)/occrisk serve --host $(HOST) --port $(PORT)
 
 lint: $(STAMP)
 	$(BIN)/ruff check service client tests bench examples

@@ -43,6 +43,9 @@ __all__ = ["main"]
 
 T = TypeVar("T")
 
+#: Seconds a stopping server lets requests in flight finish: above the default
+#: request deadline (OCCRISK_DEADLINE_S = 30 s).
+GRACEFUL_SHUTDOWN_S = 35
 #: The service's application factory, as uvicorn's import string.
 APP_FACTORY = "occrisk_service.api.app:create_app"
 #: Exit statuses.
@@ -215,6 +218,9 @@ def _serve(args: argparse.Namespace) -> int:
             port=args.port,
             workers=args.workers,
             log_level=args.log_level,
+            access_log=False,  # the service logs one JSON line per request itself
+            # On SIGTERM, requests in flight may finish: up to the deadline and a margin.
+            timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
         )
     except SystemExit as exc:  # uvicorn exits 3 when it cannot start (e.g. port in use)
         if exc.code not in (0, None):
