@@ -249,6 +249,8 @@ def test_serve_runs_uvicorn_with_the_app_factory(monkeypatch):
                 "port": 8123,
                 "workers": 3,
                 "log_level": "info",
+                "access_log": False,
+                "timeout_graceful_shutdown": cli.GRACEFUL_SHUTDOWN_S,
             },
         )
     ]
