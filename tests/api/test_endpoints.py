@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -165,3 +168,32 @@ def test_an_in_process_app_reports_monte_carlo_progress(request_body):
     expected = [min(samples, stop) / samples for stop in range(size, samples + size, size)]
     assert seen == pytest.approx(expected)
     assert len(seen) > 1
+
+
+def _examples(client):
+    spec = client.get("/openapi.json").json()
+    for path, item in spec["paths"].items():
+        body = item.get("post", {}).get("requestBody", {})
+        for name, example in (
+            body.get("content", {}).get("application/json", {}).get("examples", {}).items()
+        ):
+            yield path, name, example["value"]
+
+
+def test_every_schema_example_answers_200(client):
+    seen = 0
+    for path, name, value in _examples(client):
+        if "monte_carlo" in value:
+            value = {**value, "monte_carlo": {"samples": 500, "seed": 1}}  # quick
+        response = client.post(path, json=value)
+        assert response.status_code == 200, (path, name, response.text[:300])
+        seen += 1
+    assert seen >= 5  # risk x2, batch, worlds, propagate
+
+
+def test_the_repository_examples_are_the_schema_examples():
+    from occrisk_service.api import examples
+
+    for name in ("lesson_lab", "corridor"):
+        path = Path(__file__).resolve().parents[2] / "examples" / f"{name}.json"
+        assert json.loads(path.read_text()) == examples.scenario(name)

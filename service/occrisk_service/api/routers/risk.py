@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Body
 
 from occrisk import wire
 
+from .. import examples
 from .deps import COMPUTE_ERRORS, Service
 
 router = APIRouter(prefix="/v1", tags=["risk"])
@@ -15,7 +18,9 @@ router = APIRouter(prefix="/v1", tags=["risk"])
 @router.post(
     "/risk", response_model=wire.RiskResponse, responses=COMPUTE_ERRORS, operation_id="risk"
 )
-def post_risk(request: wire.RiskRequest, service: Service) -> wire.RiskResponse:
+def post_risk(
+    request: Annotated[wire.RiskRequest, Body(openapi_examples=examples.risk())], service: Service
+) -> wire.RiskResponse:
     """Per-step and whole-trajectory collision probabilities, analytic and Monte Carlo."""
     return service.risk(request)
 
@@ -26,7 +31,10 @@ def post_risk(request: wire.RiskRequest, service: Service) -> wire.RiskResponse:
     responses=COMPUTE_ERRORS,
     operation_id="risk_batch",
 )
-def post_risk_batch(request: wire.BatchRequest, service: Service) -> wire.BatchResponse:
+def post_risk_batch(
+    request: Annotated[wire.BatchRequest, Body(openapi_examples=examples.batch())],
+    service: Service,
+) -> wire.BatchResponse:
     """Many candidate trajectories against one world, with common random numbers."""
     return service.risk_batch(request)
 
@@ -37,6 +45,9 @@ def post_risk_batch(request: wire.BatchRequest, service: Service) -> wire.BatchR
     responses=COMPUTE_ERRORS,
     operation_id="propagate",
 )
-def post_propagate(request: wire.PropagateRequest, service: Service) -> wire.PropagateResponse:
+def post_propagate(
+    request: Annotated[wire.PropagateRequest, Body(openapi_examples=examples.propagate())],
+    service: Service,
+) -> wire.PropagateResponse:
     """Analytic belief at every state and predicted measurements (no collision checks)."""
     return service.propagate(request)

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Body
 
 from occrisk import wire
 
+from .. import examples
 from .deps import COMPUTE_ERRORS, Service
 
 router = APIRouter(prefix="/v1", tags=["worlds"])
@@ -17,6 +20,8 @@ router = APIRouter(prefix="/v1", tags=["worlds"])
     responses=COMPUTE_ERRORS,
     operation_id="put_world",
 )
-def post_world(world: wire.World, service: Service) -> wire.WorldStored:
+def post_world(
+    world: Annotated[wire.World, Body(openapi_examples=examples.world())], service: Service
+) -> wire.WorldStored:
     """Store obstacles and grids, preprocessed; send ``{"world": {"ref": ...}}`` after."""
     return service.put_world(world)
