@@ -235,6 +235,11 @@ class TrajectoryCollision:
             return self.monte_carlo_ci95[1], "monte_carlo_ci95[1]"
         return self.upper_bound, "upper_bound"
 
+    def is_safe(self, threshold: float) -> bool:
+        """Whether :meth:`decision_bound` is below ``threshold``."""
+        value, _ = self.decision_bound()
+        return value < threshold
+
     @classmethod
     def from_wire(cls, raw: wire.TrajectoryPCollision) -> TrajectoryCollision:
         ci = raw.monte_carlo_ci95
@@ -358,8 +363,7 @@ class RiskResult(PropagateResult):
 
     def is_safe(self, threshold: float) -> bool:
         """Whether :meth:`TrajectoryCollision.decision_bound` is below ``threshold``."""
-        value, _ = self.trajectory.p_collision.decision_bound()
-        return value < threshold
+        return self.trajectory.p_collision.is_safe(threshold)
 
     def __repr__(self) -> str:
         p = self.trajectory.p_collision
@@ -454,8 +458,7 @@ class CandidateResult:
 
     def is_safe(self, threshold: float) -> bool:
         """Whether :meth:`TrajectoryCollision.decision_bound` is below ``threshold``."""
-        value, _ = self.trajectory.p_collision.decision_bound()
-        return value < threshold
+        return self.trajectory.p_collision.is_safe(threshold)
 
 
 @dataclass(frozen=True, eq=False)
