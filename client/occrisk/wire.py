@@ -50,31 +50,46 @@ class Motion(_Model):
     sets nominal parameter values (e.g. ``{"wheelbase": 2.5}``, required for ``bicycle``
     unless the wheelbase is declared uncertain in ``robot.parameters``)."""
 
-    model: Literal["unicycle", "bicycle", "point", "linear"]
-    dt: Positive
-    A: Matrix | None = None
-    B: Matrix | None = None
-    parameters: dict[str, Finite] = Field(default_factory=dict)
+    model: Literal["unicycle", "bicycle", "point", "linear"] = Field(
+        description=(
+            "motion model: unicycle (x, y, heading | v, omega), bicycle (x, y, heading | "
+            "v, steering), point (x, y | vx, vy) or linear (A, B)"
+        )
+    )
+    dt: Positive = Field(description="time step (s); controls are held for dt")
+    A: Matrix | None = Field(
+        default=None, description="linear model only: state matrix (n x n) of x' = A x + B u"
+    )
+    B: Matrix | None = Field(default=None, description="linear model only: control matrix (n x m)")
+    parameters: dict[str, Finite] = Field(
+        default_factory=dict, description="nominal parameter values by name (e.g. wheelbase in m)"
+    )
 
 
 class GaussianBelief(_Model):
     """Initial belief N(mean, cov); ``cov`` may be singular (e.g. all zeros)."""
 
-    mean: Vector
-    cov: Matrix
+    mean: Vector = Field(description="initial state mean (n), in the state's units (m, m, rad)")
+    cov: Matrix = Field(
+        description="initial state covariance (n x n) in squared units; may be singular"
+    )
 
 
 class UncertainParameters(_Model):
     """Epistemic parameters theta ~ N(mean, cov), constant along a trajectory."""
 
-    names: list[str] = Field(min_length=1)
-    mean: Vector
-    cov: Matrix
+    names: list[str] = Field(
+        min_length=1, description="parameter names of the motion model (see GET /v1/models)"
+    )
+    mean: Vector = Field(description="parameter means, one per name")
+    cov: Matrix = Field(
+        description="parameter covariance (p x p), drawn once per sampled trajectory"
+    )
 
 
 class Circle(_Model):
     type: Literal["circle"]
-    radius: Size
+    radius: Size = Field(description="radius (m)")
 
 
 class Rectangle(_Model):
@@ -82,9 +97,9 @@ class Rectangle(_Model):
     fixed rotation within the body frame (an obstacle's orientation)."""
 
     type: Literal["rectangle"]
-    length: Size
-    width: Size
-    yaw: Finite = 0.0
+    length: Size = Field(description="side along the body x axis (m)")
+    width: Size = Field(description="side along the body y axis (m)")
+    yaw: Finite = Field(default=0.0, description="fixed rotation within the body frame (rad)")
 
 
 class Polygon(_Model):
@@ -119,19 +134,30 @@ def field_loc(loc: Sequence[str | int]) -> list[str | int]:
 class Robot(_Model):
     motion: Motion
     belief: GaussianBelief
-    process_noise: Matrix | None = None
-    control_noise: Matrix | None = None
+    process_noise: Matrix | None = Field(
+        default=None,
+        description="Q (n x n), added to the state every step (squared state units); default 0",
+    )
+    control_noise: Matrix | None = Field(
+        default=None, description="M (m x m), added to the commanded control every step; default 0"
+    )
     parameters: UncertainParameters | None = None
-    shape: Shape
+    shape: Shape = Field(description="footprint in the body frame; turns with the heading")
 
 
 class Obstacle(_Model):
     """A static obstacle whose centre is N(mean, cov), drawn once per trajectory."""
 
-    id: str = Field(min_length=1)
+    id: str = Field(
+        min_length=1,
+        description="the obstacle's name in the response (its random stream is keyed by it)",
+    )
     shape: Shape
-    mean: Point
-    cov: Matrix = Field(default_factory=lambda: [[0.0, 0.0], [0.0, 0.0]])
+    mean: Point = Field(description="centre mean (m)")
+    cov: Matrix = Field(
+        default_factory=lambda: [[0.0, 0.0], [0.0, 0.0]],
+        description="centre covariance (m^2); drawn once per sampled trajectory",
+    )
 
 
 class Grid(_Model):
@@ -140,14 +166,25 @@ class Grid(_Model):
     ``probabilities`` (in [0, 1]) or ROS ``occupancy`` (0..100 percent, -1 unknown,
     which gets ``unknown_probability``)."""
 
-    id: str = Field(min_length=1)
-    origin: Point
-    resolution: Positive
-    width: int = Field(gt=0, strict=True)
-    height: int = Field(gt=0, strict=True)
-    probabilities: list[Probability] | None = None
-    occupancy: list[Annotated[int, Field(ge=-1, le=100, strict=True)]] | None = None
-    unknown_probability: Probability = 0.5
+    id: str = Field(
+        min_length=1,
+        description="the grid's name in the response (its random stream is keyed by it)",
+    )
+    origin: Point = Field(description="world position of the corner of cell (0, 0) (m)")
+    resolution: Positive = Field(description="cell side (m)")
+    width: int = Field(gt=0, strict=True, description="columns (along x)")
+    height: int = Field(gt=0, strict=True, description="rows (along y)")
+    probabilities: list[Probability] | None = Field(
+        default=None,
+        description="occupancy probability per cell in [0, 1], row-major (width*height)",
+    )
+    occupancy: list[Annotated[int, Field(ge=-1, le=100, strict=True)]] | None = Field(
+        default=None,
+        description="ROS int8 occupancy per cell, 0..100 percent or -1 unknown, row-major",
+    )
+    unknown_probability: Probability = Field(
+        default=0.5, description="occupancy probability of unknown (-1) cells"
+    )
 
 
 class Sensor(_Model):
@@ -155,8 +192,8 @@ class Sensor(_Model):
 
     id: str = Field(min_length=1)
     type: Literal["range_bearing"]
-    landmarks: list[Point] = Field(min_length=1)
-    noise: Matrix
+    landmarks: list[Point] = Field(min_length=1, description="known landmark positions (m)")
+    noise: Matrix = Field(description="measurement noise R (2 x 2) of (range m, bearing rad)")
 
 
 class MonteCarlo(_Model):
@@ -166,8 +203,14 @@ class MonteCarlo(_Model):
     one seed share their noise (common random numbers)."""
 
     # strict: true/false are not sample counts or seeds
-    samples: int = Field(gt=0, strict=True)
-    seed: int | None = Field(default=None, ge=0, lt=2**63, strict=True)
+    samples: int = Field(gt=0, strict=True, description="whole trajectories sampled")
+    seed: int | None = Field(
+        default=None,
+        ge=0,
+        lt=2**63,
+        strict=True,
+        description="seed of every random stream; absent: one is drawn and reported",
+    )
 
 
 class World(_Model):
@@ -205,7 +248,7 @@ def world_ref(world: World) -> str:
 
 class PropagateRequest(_Model):
     robot: Robot
-    controls: Matrix
+    controls: Matrix = Field(description="controls (T x m), one per step; states t = 0..T")
     sensors: list[Sensor] = Field(default_factory=list)
 
 
@@ -223,9 +266,11 @@ class Candidate(_Model):
     """One candidate trajectory of a batch: its ``controls`` (T x m), and a ``robot``
     replacing the batch's default robot."""
 
-    id: str = Field(min_length=1)
-    controls: Matrix
-    robot: Robot | None = None
+    id: str = Field(min_length=1, description="the candidate's name in the results")
+    controls: Matrix = Field(description="controls (T x m) of this candidate")
+    robot: Robot | None = Field(
+        default=None, description="replaces the batch's default robot for this candidate"
+    )
 
 
 class BatchRequest(_Model):
@@ -235,11 +280,17 @@ class BatchRequest(_Model):
     trajectory probabilities and each object's peak per-step probability)."""
 
     world: WorldSpec = Field(default_factory=World)
-    robot: Robot | None = None
+    robot: Robot | None = Field(default=None, description="the default robot of every candidate")
     candidates: list[Candidate] = Field(min_length=1)
     sensors: list[Sensor] = Field(default_factory=list)
     monte_carlo: MonteCarlo | None = None
-    detail: Literal["full", "summary"] = "full"
+    detail: Literal["full", "summary"] = Field(
+        default="full",
+        description=(
+            "full: each result as a /v1/risk response; summary: the trajectory "
+            "probabilities and each object's peak"
+        ),
+    )
 
 
 # -------------------------------------------------------------------------- responses
