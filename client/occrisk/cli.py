@@ -437,15 +437,17 @@ def render(result: RiskResult, threshold: float, *, scenario: str, service: str)
         lo, hi = t.monte_carlo_ci95
         interval = f"[{fmt_p(lo)}, {fmt_p(hi)}]"
         rows.append(["Monte Carlo", fmt_p(t.monte_carlo), interval, "estimate of record"])
+        rows.append(
+            ["  exact 95%", fmt_p(t.monte_carlo_upper_bound), "", "one-sided Clopper-Pearson bound"]
+        )
     lines += _table(rows, right={1})
 
     value, source = t.decision_bound()
     safe = value < threshold
-    basis = (
-        "the Monte Carlo upper 95% bound"
-        if source == "monte_carlo_ci95[1]"
-        else "the analytic upper bound (no Monte Carlo)"
-    )
+    basis = {
+        "monte_carlo_upper_bound": "the Monte Carlo exact upper 95% bound",
+        "upper_bound": "the analytic upper bound",
+    }[source]
     relation = "is below" if safe else "is not below"
     lines += [
         "",

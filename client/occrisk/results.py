@@ -208,6 +208,10 @@ class TrajectoryCollision:
         Fraction of sampled trajectories that collide anywhere: the estimate of record.
     monte_carlo_ci95 : tuple of float or None
         Its Wilson 95% interval (low, high).
+    monte_carlo_upper_bound : float or None
+        Its one-sided exact (Clopper-Pearson) 95% upper confidence bound.
+    decision : wire.Decision
+        The number decisions use (``value``, ``source``, ``method``).
     raw : wire.TrajectoryPCollision
     """
 
@@ -217,23 +221,25 @@ class TrajectoryCollision:
     lower_bound_method: str
     monte_carlo: float | None
     monte_carlo_ci95: tuple[float, float] | None
+    monte_carlo_upper_bound: float | None
+    decision: wire.Decision
     raw: wire.TrajectoryPCollision = field(repr=False)
 
     def decision_bound(self) -> tuple[float, str]:
         """The number to hold against a risk budget, and its field name.
 
-        The Monte Carlo upper 95% bound when the request sampled, else the analytic
-        union ``upper_bound`` (a bound for the Gaussian belief; grid terms in it are
-        estimates).
+        The service's decision: with sampling, the one-sided exact (Clopper-Pearson)
+        95% upper bound of the Monte Carlo estimate, or the analytic ``upper_bound``
+        when that is a true bound (linear model, no grid estimates) and lower; without,
+        the analytic ``upper_bound`` (then only a bound for the Gaussian belief unless
+        the model is linear and no grid enters).
 
         Returns
         -------
         value : float
-        source : {"monte_carlo_ci95[1]", "upper_bound"}
+        source : {"monte_carlo_upper_bound", "upper_bound"}
         """
-        if self.monte_carlo_ci95 is not None:
-            return self.monte_carlo_ci95[1], "monte_carlo_ci95[1]"
-        return self.upper_bound, "upper_bound"
+        return self.decision.value, self.decision.source
 
     def is_safe(self, threshold: float) -> bool:
         """Whether :meth:`decision_bound` is below ``threshold``."""
@@ -250,6 +256,8 @@ class TrajectoryCollision:
             raw.lower_bound_method,
             raw.monte_carlo,
             None if ci is None else (float(ci[0]), float(ci[1])),
+            raw.monte_carlo_upper_bound,
+            raw.decision,
             raw,
         )
 

@@ -351,13 +351,29 @@ class MeasurementOut(_Model):
     cov: list[OutMatrix]
 
 
+class Decision(_Model):
+    """The number to hold against a risk budget: ``value``, its ``source`` field and
+    how it was obtained."""
+
+    value: float
+    source: Literal["monte_carlo_upper_bound", "upper_bound"]
+    method: str
+
+
 class TrajectoryPCollision(_Model):
+    """P(collision at any state with anything): the analytic union ``upper_bound`` and
+    largest-term ``lower_bound``; the Monte Carlo estimate of record with its Wilson 95%
+    interval and its one-sided exact (Clopper-Pearson) 95% ``monte_carlo_upper_bound``;
+    and the ``decision`` bound."""
+
     upper_bound: float
     upper_bound_method: str
     lower_bound: float | None = None
     lower_bound_method: str
     monte_carlo: float | None = None
     monte_carlo_ci95: Interval | None = None
+    monte_carlo_upper_bound: float | None = None
+    decision: Decision
 
 
 class TrajectoryRisk(_Model):

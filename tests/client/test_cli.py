@@ -64,15 +64,16 @@ def test_local_unsafe_table(capsys, write, scenario):
     assert any(line.split()[:2] == ["upper", "bound"] for line in lines)
     assert any(line.split()[:2] == ["Monte", "Carlo"] and "[" in line for line in lines)
     verdict = next(line for line in lines if line.startswith("verdict"))
-    assert "UNSAFE" in verdict and "Monte Carlo upper 95% bound" in verdict
+    assert "UNSAFE" in verdict and "Monte Carlo exact upper 95% bound" in verdict
     assert "threshold 0.01" in verdict
 
 
 def test_local_safe_exits_0(capsys, write, safe):
     status, out, _ = run(capsys, "assess", write(safe), "--local", "--threshold", "0.05")
     assert status == 0
-    assert "verdict   SAFE: the Monte Carlo upper 95% bound 0.0076 is below the threshold 0.05" in (
-        out
+    assert (
+        "verdict   SAFE: the Monte Carlo exact upper 95% bound 0.0060 is below the threshold 0.05"
+        in (out)
     )
 
 
@@ -86,7 +87,7 @@ def test_samples_0_is_analytic_only_and_the_verdict_says_so(capsys, write, safe)
     status, out, _ = run(capsys, "assess", write(safe), "--local", "--samples", "0")
     assert status == 0
     assert "sampling  analytic only" in out
-    assert "SAFE: the analytic upper bound (no Monte Carlo)" in out
+    assert "SAFE: the analytic upper bound" in out
 
 
 def test_json_prints_the_response_and_keeps_the_verdict_exit_status(capsys, write, scenario):

@@ -304,13 +304,19 @@ def test_unknown_ids_raise_key_error_listing_the_known_ones(result):
 
 def test_decision_bound_and_is_safe(result):
     t = result.trajectory.p_collision
-    assert t.monte_carlo_ci95 is not None
-    assert t.decision_bound() == (t.monte_carlo_ci95[1], "monte_carlo_ci95[1]")
-    assert result.is_safe(t.monte_carlo_ci95[1] + 1e-9)
-    assert not result.is_safe(t.monte_carlo_ci95[1])
+    assert t.monte_carlo_ci95 is not None and t.monte_carlo_upper_bound is not None
+    # A nonlinear model: the analytic bound is not a true bound, the exact one decides.
+    assert t.decision_bound() == (t.monte_carlo_upper_bound, "monte_carlo_upper_bound")
+    assert t.monte_carlo_upper_bound >= t.monte_carlo
+    assert result.is_safe(t.monte_carlo_upper_bound + 1e-9)
+    assert not result.is_safe(t.monte_carlo_upper_bound)
     analytic = occrisk.TrajectoryCollision.from_wire(
         wire.TrajectoryPCollision(
-            upper_bound=0.02, upper_bound_method="u", lower_bound=0.01, lower_bound_method="l"
+            upper_bound=0.02,
+            upper_bound_method="u",
+            lower_bound=0.01,
+            lower_bound_method="l",
+            decision=wire.Decision(value=0.02, source="upper_bound", method="m"),
         )
     )
     assert analytic.decision_bound() == (0.02, "upper_bound")

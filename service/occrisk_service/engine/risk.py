@@ -29,7 +29,7 @@ from .deadline import check as check_deadline
 from .errors import InvalidInputError
 from .gaussian import covariance_factor
 from .geometry import PosedRobot, sampled_collisions
-from .intervals import wilson_interval
+from .intervals import clopper_pearson_upper, wilson_interval
 from .motion import MotionModel
 from .obstacles import Obstacle, analytic_collisions, relative_position
 from .propagation import Belief, Uncertainty, propagate
@@ -147,15 +147,60 @@ class Measurement:
 
 
 @dataclass(frozen=True)
+class Decision:
+    """The number a safety decision holds against its risk budget, and where it came from:
+    ``source`` is ``"monte_carlo_upper_bound"`` or ``"upper_bound"``."""
+
+    value: float
+    source: str
+    method: str
+
+
+@dataclass(frozen=True)
 class TrajectoryRisk:
-    """Probability that the trajectory collides at any state with anything."""
+    """Probability that the trajectory collides at any state with anything.
+
+    ``monte_carlo_upper_bound`` is the one-sided exact (Clopper-Pearson) 95% upper
+    confidence bound of the Monte Carlo estimate; ``decision`` the smaller of it and
+    the analytic ``upper_bound`` where that is a true bound (see :func:`decide`).
+    """
 
     upper_bound: float
     upper_bound_method: str
     lower_bound: float | None
     lower_bound_method: str
+    decision: Decision
     monte_carlo: float | None = None
     monte_carlo_ci95: tuple[float, float] | None = None
+    monte_carlo_upper_bound: float | None = None
+
+
+#: Confidence level of the one-sided Monte Carlo upper bound behind decisions.
+DECISION_LEVEL = 0.95
+MONTE_CARLO_DECISION_METHOD = (
+    f"one-sided exact (Clopper-Pearson) {DECISION_LEVEL:.0%} upper confidence bound of the "
+    "Monte Carlo trajectory probability: covers the truth with at least that probability"
+)
+TRUE_BOUND_NOTE = (
+    "the analytic union bound, a true bound here (linear model: the Gaussian belief is "
+    "exact; no grid estimate enters)"
+)
+NOT_TRUE_BOUND_NOTE = (
+    "the analytic union bound, a bound for the Gaussian belief only (a linearized belief "
+    "or grid estimates enter it): sample with monte_carlo to decide on the true risk"
+)
+
+
+def decide(upper: float, upper_is_true: bool, monte_carlo_upper: float | None) -> Decision:
+    """The decision bound: the Monte Carlo one-sided bound, or the analytic upper bound
+    when it is a true bound and lower; without sampling, the analytic upper bound."""
+    if monte_carlo_upper is None:
+        return Decision(
+            upper, "upper_bound", TRUE_BOUND_NOTE if upper_is_true else NOT_TRUE_BOUND_NOTE
+        )
+    if upper_is_true and upper < monte_carlo_upper:
+        return Decision(upper, "upper_bound", TRUE_BOUND_NOTE)
+    return Decision(monte_carlo_upper, "monte_carlo_upper_bound", MONTE_CARLO_DECISION_METHOD)
 
 
 @dataclass(frozen=True)
@@ -425,6 +470,7 @@ def assess(
     grid_mc: list[tuple[FloatArray, FloatArray] | None] = [None] * len(grids)
     summary = None
     trajectory_mc: tuple[float, tuple[float, float]] | None = None
+    mc_upper: float | None = None
     if monte_carlo is not None:
         n = monte_carlo.samples
         counts, summary = monte_carlo_run(robot, controls, world, monte_carlo, progress, deadline)
@@ -432,6 +478,7 @@ def assess(
         grid_mc = [_monte_carlo_series(c, n) for c in counts.grids]
         lo, hi = wilson_interval(counts.any_hit, n)
         trajectory_mc = (counts.any_hit / n, (float(lo), float(hi)))
+        mc_upper = float(clopper_pearson_upper(counts.any_hit, n, DECISION_LEVEL))
 
     note = "" if belief.exact else LINEARIZED_NOTE
     obstacle_risks = []
@@ -459,12 +506,15 @@ def assess(
         )
         for g, value, mc in zip(grids, grid_analytic, grid_mc, strict=True)
     ]
+    estimated_grids = any(np.any(g.grid.probabilities > 0) for g in grids)
     trajectory = TrajectoryRisk(
         upper,
         UNION_BOUND_METHOD + note,
         lower if lower_terms else None,
         MAX_LOWER_BOUND_METHOD + note,
+        decide(upper, belief.exact and not estimated_grids, mc_upper),
         *(trajectory_mc if trajectory_mc is not None else (None, None)),
+        mc_upper,
     )
     return RiskReport(
         prediction.times,

@@ -89,6 +89,12 @@ def _trajectory(t: risk.TrajectoryRisk) -> wire.TrajectoryRisk:
             lower_bound_method=t.lower_bound_method,
             monte_carlo=t.monte_carlo,
             monte_carlo_ci95=None if t.monte_carlo_ci95 is None else list(t.monte_carlo_ci95),
+            monte_carlo_upper_bound=t.monte_carlo_upper_bound,
+            decision=wire.Decision(
+                value=t.decision.value,
+                source=t.decision.source,  # type: ignore[arg-type]
+                method=t.decision.method,
+            ),
         )
     )
 
