@@ -3,8 +3,9 @@
 It stores the world of ``lesson_lab.json`` once (``put_world``), generates
 constant-command candidates (speed x turn rate), scores all of them in one batch
 call against that world, and picks the fastest whose whole-trajectory collision
-probability is under 1% with 95% confidence: the Monte Carlo upper 95% bound, not
-the point estimate, must be below the threshold. Every candidate uses the same
+probability is under 1% with 95% confidence: the service's decision bound (the
+one-sided exact upper 95% bound of the Monte Carlo estimate), not the point
+estimate, must be below the threshold. Every candidate uses the same
 random streams (common random numbers), so their differences are not sampling
 noise. Run it against ``make run``'s service:
 
@@ -65,8 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     for candidate, result in zip(fan, batch, strict=True):
         v, omega = candidate["controls"][0]
         p = result.trajectory.p_collision
-        assert p.monte_carlo is not None and p.monte_carlo_ci95 is not None
-        rows.append((v, omega, p.monte_carlo, p.monte_carlo_ci95[1], p.upper_bound))
+        assert p.monte_carlo is not None
+        rows.append((v, omega, p.monte_carlo, p.decision_bound()[0], p.upper_bound))
 
     print(
         f"{'v m/s':>6} {'omega rad/s':>11} {'P(collision) MC':>16} {'upper 95%':>10} "
