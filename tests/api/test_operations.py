@@ -50,7 +50,9 @@ def test_a_configured_key_is_let_in(keyed, key):
     assert response.status_code == 200
 
 
-@pytest.mark.parametrize("path", ["/healthz", "/readyz", "/metrics", "/docs", "/openapi.json"])
+@pytest.mark.parametrize(
+    "path", ["/healthz", "/readyz", "/metrics", "/docs", "/redoc", "/openapi.json"]
+)
 def test_operator_routes_stay_open(keyed, path):
     assert keyed.get(path).status_code == 200
 
@@ -120,11 +122,18 @@ def test_metrics_count_requests_samples_and_latency():
     assert "occrisk_in_flight 0.0" in text
 
 
-def test_the_docs_load_their_assets_from_the_service(client):
-    page = client.get("/docs").text
-    assert "cdn" not in page.lower()
-    asset = client.get("/docs-assets/swagger-ui-bundle.js")
-    assert asset.status_code == 200 and len(asset.content) > 100_000
+@pytest.mark.parametrize(
+    ("page", "asset"),
+    [
+        ("/docs", "/docs-assets/swagger-ui-bundle.js"),
+        ("/redoc", "/docs-assets/redoc.standalone.js"),
+    ],
+)
+def test_the_docs_load_their_assets_from_the_service(client, page, asset):
+    html = client.get(page).text
+    assert "cdn" not in html.lower() and "googleapis" not in html and asset in html
+    answer = client.get(asset)
+    assert answer.status_code == 200 and len(answer.content) > 100_000
 
 
 def test_past_the_deadline_is_503_naming_it_and_not_retried():

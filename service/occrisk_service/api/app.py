@@ -6,7 +6,6 @@ import logging
 import sys
 from collections.abc import Callable
 
-import swagger_ui_bundle
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.staticfiles import StaticFiles
@@ -64,7 +63,7 @@ def create_app(
     app.include_router(ops.router)
     app.mount(
         ops.DOCS_ASSETS,
-        StaticFiles(directory=swagger_ui_bundle.swagger_ui_path),
+        StaticFiles(packages=[("fastapi_offline", "static")]),
         name="docs-assets",
     )
     # The last added is the outermost: observe everything, then read the body (size and
