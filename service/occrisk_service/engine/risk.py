@@ -513,8 +513,9 @@ def assess(
         lower if lower_terms else None,
         MAX_LOWER_BOUND_METHOD + note,
         decide(upper, belief.exact and not estimated_grids, mc_upper),
-        *(trajectory_mc if trajectory_mc is not None else (None, None)),
-        mc_upper,
+        monte_carlo=None if trajectory_mc is None else trajectory_mc[0],
+        monte_carlo_ci95=None if trajectory_mc is None else trajectory_mc[1],
+        monte_carlo_upper_bound=mc_upper,
     )
     return RiskReport(
         prediction.times,

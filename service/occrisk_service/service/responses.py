@@ -92,7 +92,7 @@ def _trajectory(t: risk.TrajectoryRisk) -> wire.TrajectoryRisk:
             monte_carlo_upper_bound=t.monte_carlo_upper_bound,
             decision=wire.Decision(
                 value=t.decision.value,
-                source=t.decision.source,  # type: ignore[arg-type]
+                source=t.decision.source,
                 method=t.decision.method,
             ),
         )
