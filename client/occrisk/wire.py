@@ -103,7 +103,9 @@ class Rectangle(_Model):
 
 
 class Polygon(_Model):
-    """Convex polygon, vertices in the body frame (relative to the pose / centre)."""
+    """Simple polygon, convex or not (its edges may not cross or touch), with 3 to 64
+    vertices in order (clockwise or counter-clockwise) in the body frame (relative to
+    the pose / centre); ``yaw`` (rad) is a fixed rotation within the body frame."""
 
     type: Literal["polygon"]
     vertices: list[Point] = Field(min_length=3, max_length=64)

@@ -109,9 +109,9 @@ CASES: list[tuple[str, tuple, object, tuple]] = [
     ),
     ("controls wrong width", ("controls", 2), [1.0, 0.2, 0.0], ("body", "controls")),
     (
-        "non-convex polygon",
+        "self-intersecting polygon",
         ("robot", "shape"),
-        {"type": "polygon", "vertices": [[0, 0], [2, 0], [1, 0.2], [2, 2], [0, 2]]},
+        {"type": "polygon", "vertices": [[0, 0], [2, 2], [2, 0], [0, 2]]},
         ("body", "robot", "shape", "vertices"),
     ),
     (

@@ -1,4 +1,5 @@
-"""Shapes: convexity judged independently of size and position, radii, normals."""
+"""Shapes: convexity judged independently of size and position, radii, normals, the
+questions every shape answers (non-convex polygons: test_nonconvex.py)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,14 @@ import numpy as np
 import pytest
 
 from occrisk_service.engine.errors import InvalidInputError
-from occrisk_service.engine.shapes import Polygon, bounding_radius, inscribed_radius, rectangle
+from occrisk_service.engine.shapes import (
+    Circle,
+    Polygon,
+    bounding_radius,
+    inscribed_radius,
+    polygon,
+    rectangle,
+)
 
 
 @pytest.mark.parametrize(
@@ -37,3 +45,19 @@ def test_radii_of_a_rectangle_and_of_a_polygon_without_its_origin():
     away = Polygon(np.array([[1.0, 1.0], [2.0, 1.0], [2.0, 2.0], [1.0, 2.0]]))
     assert inscribed_radius(away) == 0.0
     assert bounding_radius(away) == pytest.approx(np.hypot(2.0, 2.0))
+
+
+def test_every_shape_answers_the_same_questions():
+    circle, square = Circle(0.5), rectangle(2.0, 2.0)
+    shape_l = polygon([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]])
+    for shape in (circle, square):
+        assert shape.is_convex and shape.hull is shape and shape.convex_parts == (shape,)
+    assert not shape_l.is_convex and isinstance(shape_l.hull, Polygon)
+    assert [s.vertex_count for s in (circle, square, shape_l)] == [0, 4, 6]
+    assert [s.area for s in (square, shape_l)] == pytest.approx([4.0, 3.0])
+    assert circle.area == pytest.approx(np.pi / 4)
+    for shape in (circle, square, shape_l):
+        assert bounding_radius(shape) == shape.bounding_radius
+        assert inscribed_radius(shape) == shape.inscribed_radius
+    assert circle.rotated(1.0) is circle
+    np.testing.assert_allclose(square.rotated(np.pi / 2).vertices, np.roll(square.vertices, -1, 0))

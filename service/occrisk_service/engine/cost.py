@@ -9,12 +9,22 @@ Terms, for T controls, N Monte Carlo samples, n state components:
 
 - ``sample_states``: N (T+1) n numbers of sampled states (simulation and moments);
 - ``collision_tests``: N (T+1) sum over obstacles of (1 + k_r)(1 + k_o), with k the
-  vertex count of a polygon (0 for a circle): the vectorized exact tests;
+  vertex count of a polygon (0 for a circle): the vectorized exact tests. With a
+  non-convex shape k is that of the convex hull, plus f times the units of the
+  convex-part pairs tested (:func:`geometry.part_plan`) on the poses whose hulls meet;
+- ``fcl_queries``: N (T+1) f per obstacle pair whose part pairs do not all fit the
+  budget of :data:`geometry.PART_PAIR_BUDGET` (what they leave goes to FCL); 0 for
+  convex pairs. f = :data:`HULL_OVERLAP_FRACTION` = 1/4 is an assumed upper bound on
+  the fraction of sampled poses at which the hulls meet: the count is a conservative
+  estimate for trajectories that are not in collision most of the time, and may be
+  exceeded (up to 4x) by ones that are;
 - ``analytic_evaluations``: (T+1) sum over obstacles of the edges of the region
-  integrated (1 for a disc; the polygon's edges, plus 64 per rounded corner);
+  integrated (1 for a disc; the polygon's edges, plus 64 per rounded corner); twice
+  over (hulls and largest convex parts) with a non-convex shape;
 - ``grid_cell_tests``: sum over grids of K (T+1) (4096 + N) e, with K the candidate
-  cells per pose and e = max(1, polygon edges / 4): footprint-cell overlap tests of
-  the analytic rule and of the Monte Carlo;
+  cells per pose and e = max(1, polygon edges / 4) + (P - 1), the edges summed over
+  the P convex parts of the footprint (P = 1 if convex): footprint-cell overlap tests
+  of the analytic rule and of the Monte Carlo;
 - ``response_numbers``: numbers in the response (serialisation and its memory).
 """
 
@@ -24,6 +34,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from . import grid as grid_mod
+from .geometry import part_plan
 from .shapes import Circle, Shape
 
 #: Seconds per unit of each term (median of ``bench/cost_model.py`` on the reference
@@ -31,6 +42,7 @@ from .shapes import Circle, Shape
 SECONDS_PER_UNIT: dict[str, float] = {
     "sample_states": 12e-9,
     "collision_tests": 4e-9,
+    "fcl_queries": 15e-6,
     "analytic_evaluations": 2e-6,
     "grid_cell_tests": 3e-9,
     "response_numbers": 150e-9,
@@ -38,24 +50,47 @@ SECONDS_PER_UNIT: dict[str, float] = {
 UNITS: dict[str, str] = {
     "sample_states": "sampled state numbers",
     "collision_tests": "pose-vertex collision tests",
+    "fcl_queries": "FCL collision queries",
     "analytic_evaluations": "region-edge integrals",
     "grid_cell_tests": "footprint-cell tests",
     "response_numbers": "numbers in the response",
 }
 #: Disc sides of the polygons that bracket a rounded corner (region.p_rounded_polygon_bounds).
 _ROUNDED_SIDES = 64
+#: Assumed upper bound on the fraction of sampled poses at which the convex hulls of the
+#: robot and a non-convex obstacle (or of a non-convex robot and an obstacle) meet.
+HULL_OVERLAP_FRACTION = 0.25
 
 
 def vertex_count(shape: Shape) -> int:
     """Vertices of a polygon, 0 for a circle."""
-    return 0 if isinstance(shape, Circle) else shape.vertices.shape[0]
+    return shape.vertex_count
 
 
 def _region_edges(robot: Shape, obstacle: Shape) -> int:
+    if not (robot.is_convex and obstacle.is_convex):
+        # An outer region from the hulls, an inner one from the largest convex parts.
+        return _region_edges(robot.hull, obstacle.hull) + _region_edges(
+            robot.convex_parts[0], obstacle.convex_parts[0]
+        )
     if isinstance(robot, Circle) and isinstance(obstacle, Circle):
         return 1
     # At most an inner and an outer polygon, each with 64 sides for a rounded corner.
     return 2 * (vertex_count(robot) + vertex_count(obstacle) + _ROUNDED_SIDES)
+
+
+def _pair_tests(robot: Shape, obstacle: Shape) -> tuple[float, float]:
+    """Per pose: vectorized pose-vertex units and FCL queries for one obstacle."""
+    units = float((1 + robot.hull.vertex_count) * (1 + obstacle.hull.vertex_count))
+    plan = part_plan(robot, obstacle)
+    units += HULL_OVERLAP_FRACTION * plan.units
+    return units, 0.0 if plan.complete else HULL_OVERLAP_FRACTION
+
+
+def _cell_edges(shape: Shape) -> int:
+    """Relative work of one footprint-cell test: e = max(1, edges / 4) + parts - 1."""
+    parts = shape.convex_parts
+    return max(1, sum(p.vertex_count for p in parts) // 4) + len(parts) - 1
 
 
 def _candidates(grid: grid_mod.OccupancyGrid, shape: Shape) -> float:
@@ -119,9 +154,10 @@ def work_estimate(
     states = steps + 1
     obstacle_shapes = list(obstacles)
     grid_list = list(grids)
-    k_r = vertex_count(robot_shape)
-    pairs = sum((1 + k_r) * (1 + vertex_count(o)) for o in obstacle_shapes)
-    per_cell = max(1, k_r // 4)
+    tests = [_pair_tests(robot_shape, o) for o in obstacle_shapes]
+    pairs = sum(units for units, _ in tests)
+    fcl = sum(queries for _, queries in tests)
+    per_cell = _cell_edges(robot_shape)
     cells = sum(_candidates(g, robot_shape) for g in grid_list)
     objects = len(obstacle_shapes) + len(grid_list)
     # Belief mean and cov, Monte Carlo moments; per obstacle relative mean and cov; per
@@ -132,6 +168,7 @@ def work_estimate(
         {
             "sample_states": float(samples) * states * state_dim,
             "collision_tests": float(samples) * states * pairs,
+            "fcl_queries": float(samples) * states * fcl,
             "analytic_evaluations": float(states)
             * sum(_region_edges(robot_shape, o) for o in obstacle_shapes),
             "grid_cell_tests": float(cells)

@@ -1,14 +1,28 @@
 """Exact, vectorized collision tests of a robot at sampled poses against obstacles.
 
 The robot's shape is posed by (x, y, heading); an obstacle's shape is posed at its
-sampled centre with no extra rotation (its fixed yaw is already in its vertices). Both
-shapes are convex (circles or convex polygons), and both are closed sets: touching
-counts as a collision.
+sampled centre with no extra rotation (its fixed yaw is already in its vertices). Shapes
+are closed sets: touching counts as a collision. Between convex shapes (circles and
+convex polygons):
 
 - circle vs circle: the squared centre distance against the squared summed radii;
 - circle vs polygon (either way round): the distance from the circle's centre,
   expressed in the polygon's body frame, to the polygon against the radius;
 - polygon vs polygon: the separating-axis theorem on the edge normals of both.
+
+A pair with a non-convex polygon (:class:`shapes.SimplePolygon`) is settled in stages,
+each on the pairs the previous one left:
+
+1. the convex HULLS, by the tests above: hulls apart, shapes apart (every miss);
+2. pairs of CONVEX PARTS (``shape.convex_parts``; a convex shape is its own part), the
+   largest first: a part pair that meets is a collision (sure hits). Part pairs are
+   tested while their cost per pose stays within :data:`PART_PAIR_BUDGET` vertex-pair
+   units (about one FCL query's time); when every part pair fits, the stage is
+   complete and exact (the parts tile the shapes), and what is left are misses;
+3. otherwise FCL, one query per pair left (triangle meshes, :mod:`fcl_adapter`).
+
+:func:`sampled_collisions_counted` also reports the number of FCL queries; convex pairs
+never make any.
 
 :class:`PosedRobot` holds the per-pose work that does not depend on the obstacle
 (cos/sin of the headings, rotated vertices and edge normals), computed once, on first
@@ -17,19 +31,21 @@ clear-cut pairs so the exact tests run only on the rest.
 :func:`sampled_collisions_fcl` sends every pair through FCL instead: the reference.
 
 Memory, for M = N (T+1) poses: a polygon robot caches 4 K_r floats per pose (rotated
-vertices and normals); each obstacle adds a few (M,) arrays and blocks of at most
-(K, 8192) floats, never an (M, K_r, K_o) array.
+vertices and normals; of its hull if it is not convex); each obstacle adds a few (M,)
+arrays and blocks of at most (K, 8192) floats, never an (M, K_r, K_o) array. The convex
+parts of a non-convex robot are rotated block by block, never cached.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import fcl_adapter
-from .shapes import Circle, Polygon, Shape, bounding_radius, inscribed_radius
+from .shapes import Circle, ConvexShape, Polygon, Shape, SimplePolygon
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -40,16 +56,22 @@ BoolArray = NDArray[np.bool_]
 _PAD = 1e-12
 # Pairs per block of the exact tests: temporaries of (K, _BLOCK) floats stay in cache.
 _BLOCK = 8192
+#: Most vertex-pair units, sum over the part pairs tested of (1 + k_a)(1 + k_b) (k the
+#: vertex count, 0 for a circle), spent per pose on convex-part tests: at the measured
+#: 5-6 ns per unit and pose (parts rotated on the fly), ~14 us, about the time of one
+#: FCL query (~15 us with its Python overhead).
+PART_PAIR_BUDGET = 2500
 
 
 class PosedRobot:
     """The robot's shape at sampled poses, with the per-pose work shared by every
     obstacle (computed lazily, once): positions, and for a polygon its world-frame
-    vertices and rotated edge normals.
+    vertices and rotated edge normals (and those of its hull, which the tests of a
+    non-convex one use).
 
     Parameters
     ----------
-    shape : Circle or Polygon
+    shape : Circle, Polygon or SimplePolygon
         The robot's body-frame shape.
     poses : array_like (N, T+1, 3)
         Sampled poses (x, y, heading) in m, m, rad: sample ``s`` at step ``t``. Finite.
@@ -59,7 +81,7 @@ class PosedRobot:
     Raises
     ------
     TypeError
-        If ``shape`` is not a Circle or Polygon.
+        If ``shape`` is not a Circle or Polygon (or SimplePolygon).
     ValueError
         If ``poses`` does not have shape (N, T+1, 3) or is not finite.
     """
@@ -68,8 +90,10 @@ class PosedRobot:
     poses: FloatArray
 
     def __init__(self, shape: Shape, poses: ArrayLike) -> None:
-        if not isinstance(shape, Circle | Polygon):
-            raise TypeError(f"shape must be a Circle or Polygon, got {type(shape).__name__}")
+        if not isinstance(shape, Circle | Polygon | SimplePolygon):
+            raise TypeError(
+                f"shape must be a Circle or Polygon (or SimplePolygon), got {type(shape).__name__}"
+            )
         p = np.asarray(poses, dtype=float)
         if p.ndim != 3 or p.shape[2] != 3:
             raise ValueError(f"poses must have shape (N, T+1, 3), got {p.shape}")
@@ -117,9 +141,10 @@ class PosedRobot:
         heading = self.poses[..., 2].reshape(-1)
         return np.stack([np.cos(heading), np.sin(heading)])
 
-    def _rotated(self, body: FloatArray) -> FloatArray:
-        """(2, K, M): body-frame vectors (K, 2) rotated by every heading."""
-        c, s = self._cos_sin
+    def _rotated(self, body: FloatArray, cos_sin: FloatArray | None = None) -> FloatArray:
+        """(2, K, M): body-frame vectors (K, 2) rotated by every heading (or by the
+        headings of ``cos_sin`` (2, M'), a subset of ``_cos_sin``)."""
+        c, s = self._cos_sin if cos_sin is None else cos_sin
         out = np.empty((2, body.shape[0], c.size))
         for k, (bx, by) in enumerate(body):  # K row passes, no (K, M) temporaries
             np.multiply(c, bx, out=out[0, k])
@@ -139,20 +164,79 @@ class PosedRobot:
         """(2, K, M): the polygon's outward unit edge normals rotated by each heading."""
         return self._rotated(_polygon(self.shape).edge_normals)
 
+    @cached_property
+    def _hull_offsets(self) -> FloatArray:
+        """``_offsets`` of the convex hull (the polygon itself if convex)."""
+        hull = self.shape.hull
+        return self._offsets if hull is self.shape else self._rotated(_polygon(hull).vertices)
+
+    @cached_property
+    def _hull_normals(self) -> FloatArray:
+        """``_normals`` of the convex hull (the polygon itself if convex)."""
+        hull = self.shape.hull
+        return self._normals if hull is self.shape else self._rotated(_polygon(hull).edge_normals)
+
+    def _frame(self, part: Polygon, idx: NDArray[np.intp]) -> tuple[FloatArray, FloatArray]:
+        """(2, K, len(idx)) each: offsets and normals of a convex polygon of the robot
+        (its hull, cached, or a convex part, rotated here) at the poses ``idx``."""
+        if part is self.shape.hull:
+            return _pick(self._hull_offsets, idx), _pick(self._hull_normals, idx)
+        cos_sin = _pick(self._cos_sin, idx)
+        return self._rotated(part.vertices, cos_sin), self._rotated(part.edge_normals, cos_sin)
+
+
+@dataclass(frozen=True)
+class SampledCollisions:
+    """What :func:`sampled_collisions_counted` found: ``hits`` (N, T+1) of bool and the
+    number of FCL queries it made (0 unless a shape is non-convex)."""
+
+    hits: BoolArray
+    fcl_queries: int
+
+
+@dataclass(frozen=True)
+class PartPlan:
+    """The convex-part pairs that stage 2 tests, in order, and whether they are all of
+    them (then the stage is exact and no FCL query is needed). ``units`` is their cost
+    per pose, sum of (1 + k_a)(1 + k_b)."""
+
+    pairs: tuple[tuple[ConvexShape, ConvexShape], ...]
+    complete: bool
+    units: int
+
+
+def part_plan(robot_shape: Shape, obstacle_shape: Shape) -> PartPlan:
+    """The part pairs a pair of shapes gets in stage 2 (see the module docstring): by
+    decreasing product of the parts' areas, while the summed units stay within
+    :data:`PART_PAIR_BUDGET` (the largest pair always). Empty for two convex shapes."""
+    if robot_shape.is_convex and obstacle_shape.is_convex:
+        return PartPlan((), True, 0)
+    pairs = sorted(
+        ((a, b) for a in robot_shape.convex_parts for b in obstacle_shape.convex_parts),
+        key=lambda ab: -ab[0].area * ab[1].area,
+    )
+    chosen: list[tuple[ConvexShape, ConvexShape]] = []
+    units = 0
+    for a, b in pairs:
+        cost = (1 + a.vertex_count) * (1 + b.vertex_count)
+        if chosen and units + cost > PART_PAIR_BUDGET:
+            break
+        chosen.append((a, b))
+        units += cost
+    return PartPlan(tuple(chosen), len(chosen) == len(pairs), units)
+
 
 def sampled_collisions(robot: PosedRobot, obstacle_shape: Shape, centres: ArrayLike) -> BoolArray:
     """Whether the robot at each sampled pose overlaps the obstacle at its sampled centre.
 
-    Exact for convex shapes (touching counts as collision), up to floating-point
-    rounding; no FCL. Pairs whose bounding circles miss or whose inscribed circles
-    meet are settled first; only the rest get the exact test.
+    :func:`sampled_collisions_counted` without the count of FCL queries.
 
     Parameters
     ----------
     robot : PosedRobot
         The robot's shape at its sampled poses (N, T+1, 3); reuse one object for all
         obstacles so the per-pose work is done once.
-    obstacle_shape : Circle or Polygon
+    obstacle_shape : Circle, Polygon or SimplePolygon
         The obstacle's body-frame shape (its fixed yaw applied), posed at each centre
         with no further rotation.
     centres : array_like (N, 2)
@@ -166,7 +250,47 @@ def sampled_collisions(robot: PosedRobot, obstacle_shape: Shape, centres: ArrayL
     Raises
     ------
     TypeError
-        If ``obstacle_shape`` is not a Circle or Polygon.
+        If ``obstacle_shape`` is not a Circle or Polygon (or SimplePolygon).
+    ValueError
+        If ``centres`` does not have shape (N, 2) or is not finite.
+    """
+    return sampled_collisions_counted(robot, obstacle_shape, centres).hits
+
+
+def sampled_collisions_counted(
+    robot: PosedRobot, obstacle_shape: Shape, centres: ArrayLike
+) -> SampledCollisions:
+    """Whether the robot at each sampled pose overlaps the obstacle at its sampled
+    centre, and how many FCL queries that took.
+
+    Exact for convex shapes (touching counts as collision), up to floating-point
+    rounding, with no FCL: pairs whose bounding circles miss or whose inscribed circles
+    meet are settled first; only the rest get the exact test. With a non-convex shape,
+    the stages of the module docstring: hulls, convex parts, FCL for what is left (FCL
+    is accurate to ~1e-6 m near contact).
+
+    Parameters
+    ----------
+    robot : PosedRobot
+        The robot's shape at its sampled poses (N, T+1, 3); reuse one object for all
+        obstacles so the per-pose work is done once.
+    obstacle_shape : Circle, Polygon or SimplePolygon
+        The obstacle's body-frame shape (its fixed yaw applied), posed at each centre
+        with no further rotation.
+    centres : array_like (N, 2)
+        The obstacle centre of each sampled trajectory (m), drawn once per trajectory.
+
+    Returns
+    -------
+    SampledCollisions
+        ``hits`` (N, T+1) of bool, ``hits[s, t]``: robot at ``poses[s, t]`` overlaps
+        the obstacle at ``centres[s]``; ``fcl_queries``, the number of pairs sent to
+        FCL (0 for convex pairs).
+
+    Raises
+    ------
+    TypeError
+        If ``obstacle_shape`` is not a Circle or Polygon (or SimplePolygon).
     ValueError
         If ``centres`` does not have shape (N, 2) or is not finite.
     """
@@ -178,13 +302,57 @@ def sampled_collisions(robot: PosedRobot, obstacle_shape: Shape, centres: ArrayL
     ry = y - c[:, 1, None]
     d2 = rx * rx
     d2 += ry * ry
-    rs = robot.shape
-    if isinstance(rs, Circle) and isinstance(obstacle_shape, Circle):
-        return d2 <= (rs.radius + obstacle_shape.radius) ** 2
+    rs, os = robot.shape, obstacle_shape
+    hits = _convex_hits(robot, rs.hull, os.hull, rx, ry, d2)
+    if rs.is_convex and os.is_convex:
+        return SampledCollisions(hits, 0)
+    # The hulls meet at the poses `todo`: sure hits where the shapes' own inscribed discs
+    # meet, then convex part pairs, then FCL.
+    rx_flat, ry_flat, hits_flat = rx.reshape(-1), ry.reshape(-1), hits.reshape(-1)
+    todo = np.flatnonzero(hits_flat)
+    inner_r, inner_o = rs.inscribed_radius, os.inscribed_radius
+    if inner_r > 0 and inner_o > 0:
+        todo = todo[d2.reshape(-1)[todo] > ((inner_r + inner_o) * (1 - _PAD)) ** 2]
+    hits_flat[todo] = False
+    plan = part_plan(rs, os)
+    for part_r, part_o in plan.pairs:
+        if todo.size == 0:
+            break
+        found = np.zeros(todo.size, dtype=bool)
+        for start in range(0, todo.size, _BLOCK):
+            idx = todo[start : start + _BLOCK]
+            found[start : start + idx.size] = _pair_meets(
+                robot, part_r, part_o, idx, rx_flat[idx], ry_flat[idx]
+            )
+        hits_flat[todo[found]] = True
+        todo = todo[~found]
+    if plan.complete or todo.size == 0:
+        return SampledCollisions(hits, 0)
+    steps = robot.poses.shape[1]
+    obstacle_poses = np.column_stack([c[todo // steps], np.zeros(todo.size)])
+    hits_flat[todo] = fcl_adapter.collide_posed(
+        rs, robot.poses.reshape(-1, 3)[todo], os, obstacle_poses
+    )
+    return SampledCollisions(hits, int(todo.size))
+
+
+def _convex_hits(
+    robot: PosedRobot,
+    rs: ConvexShape,
+    os: ConvexShape,
+    rx: FloatArray,
+    ry: FloatArray,
+    d2: FloatArray,
+) -> BoolArray:
+    """(N, T+1): whether the convex ``rs`` (the robot's shape or hull) at every pose
+    meets the convex ``os`` at its centre; (rx, ry) the robot origin relative to it,
+    d2 its squared distance."""
+    if isinstance(rs, Circle) and isinstance(os, Circle):
+        return d2 <= (rs.radius + os.radius) ** 2
     # Each shape lies inside its bounding disc about its origin and contains its
     # inscribed disc (when > 0), whatever its heading.
-    outer = (bounding_radius(rs) + bounding_radius(obstacle_shape)) * (1 + _PAD)
-    inner_r, inner_o = inscribed_radius(rs), inscribed_radius(obstacle_shape)
+    outer = (rs.bounding_radius + os.bounding_radius) * (1 + _PAD)
+    inner_r, inner_o = rs.inscribed_radius, os.inscribed_radius
     if inner_r > 0 and inner_o > 0:
         hits = d2 <= ((inner_r + inner_o) * (1 - _PAD)) ** 2
         ambiguous = (d2 <= outer**2) & ~hits
@@ -197,20 +365,33 @@ def sampled_collisions(robot: PosedRobot, obstacle_shape: Shape, centres: ArrayL
     # the number of ambiguous pairs.
     for start in range(0, todo.size, _BLOCK):
         idx = todo[start : start + _BLOCK]
-        px, py = rx_flat[idx], ry_flat[idx]
-        if isinstance(rs, Circle):
-            assert isinstance(obstacle_shape, Polygon)
-            exact = _disc_meets_polygon(px, py, obstacle_shape, rs.radius)
-        elif isinstance(obstacle_shape, Circle):
-            # The obstacle centre in the robot's body frame: R(-heading) (c - p), c - p = -r.
-            cos, sin = _pick(robot._cos_sin, idx)
-            qx = -(cos * px + sin * py)
-            qy = sin * px - cos * py
-            exact = _disc_meets_polygon(qx, qy, rs, obstacle_shape.radius)
-        else:
-            exact = _polygons_meet(robot, idx, px, py, obstacle_shape)
-        hits_flat[idx] = exact
+        hits_flat[idx] = _pair_meets(robot, rs, os, idx, rx_flat[idx], ry_flat[idx])
     return hits
+
+
+def _pair_meets(
+    robot: PosedRobot,
+    rs: ConvexShape,
+    os: ConvexShape,
+    idx: NDArray[np.intp],
+    px: FloatArray,
+    py: FloatArray,
+) -> BoolArray:
+    """Exact test of the convex ``rs`` (the robot's shape, hull or a convex part) at the
+    poses ``idx`` against the convex ``os``; (px, py) the robot origin relative to the
+    obstacle centre at those poses."""
+    if isinstance(rs, Circle):
+        if isinstance(os, Circle):
+            return px * px + py * py <= (rs.radius + os.radius) ** 2
+        return _disc_meets_polygon(px, py, os, rs.radius)
+    if isinstance(os, Circle):
+        # The obstacle centre in the robot's body frame: R(-heading) (c - p), c - p = -r.
+        cos, sin = _pick(robot._cos_sin, idx)
+        qx = -(cos * px + sin * py)
+        qy = sin * px - cos * py
+        return _disc_meets_polygon(qx, qy, rs, os.radius)
+    offsets, normals = robot._frame(rs, idx)
+    return _polygons_meet(rs, offsets, normals, px, py, os)
 
 
 def sampled_collisions_fcl(
@@ -225,7 +406,7 @@ def sampled_collisions_fcl(
     ----------
     robot : PosedRobot
         The robot's shape at its sampled poses (N, T+1, 3).
-    obstacle_shape : Circle or Polygon
+    obstacle_shape : Circle, Polygon or SimplePolygon
         The obstacle's body-frame shape, posed at each centre with no rotation.
     centres : array_like (N, 2)
         The obstacle centre of each sampled trajectory (m).
@@ -237,7 +418,7 @@ def sampled_collisions_fcl(
     Raises
     ------
     TypeError
-        If ``obstacle_shape`` is not a Circle or Polygon.
+        If ``obstacle_shape`` is not a Circle or Polygon (or SimplePolygon).
     ValueError
         If ``centres`` does not have shape (N, 2) or is not finite.
     """
@@ -260,7 +441,7 @@ def signed_distance(points: ArrayLike, shape: Shape) -> FloatArray:
     ----------
     points : array_like (..., 2)
         Points in the shape's body frame (m).
-    shape : Circle or Polygon
+    shape : Circle, Polygon or SimplePolygon
 
     Returns
     -------
@@ -277,22 +458,31 @@ def signed_distance(points: ArrayLike, shape: Shape) -> FloatArray:
         raise ValueError(f"points must have shape (..., 2), got {points.shape}")
     if isinstance(shape, Circle):
         return np.linalg.norm(points, axis=-1) - shape.radius
-    v, normals = shape.vertices, shape.edge_normals
+    v = shape.vertices
     rel = points[..., None, :] - v  # (..., K, 2)
-    inside_depth = np.max(np.einsum("...kj,kj->...k", rel, normals), axis=-1)
     # Outside: the nearest point of the boundary lies on some edge v_k -> v_k+1.
     edges = np.roll(v, -1, axis=0) - v
     along, length2 = np.einsum("...kj,kj->...k", rel, edges), np.sum(edges**2, axis=1)
     # An edge too short to square (1e-160 m) is a point: its nearest point is its start.
     t = np.clip(np.divide(along, length2, out=np.zeros_like(along), where=length2 > 0), 0, 1)
     gap = np.linalg.norm(rel - t[..., None] * edges, axis=-1).min(axis=-1)
+    if not shape.is_convex:
+        # Inside by the crossing number of a ray along +x (points on the boundary: gap 0).
+        y0, y1 = rel[..., 1], rel[..., 1] - edges[:, 1]  # v_k - p and v_k+1 - p, negated
+        straddles = (y0 < 0) != (y1 < 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x_cross = -rel[..., 0] + rel[..., 1] * edges[:, 0] / edges[:, 1]
+        inside = np.sum(straddles & (x_cross > 0), axis=-1) % 2 == 1
+        return np.where(inside, -gap, gap)
+    inside_depth = np.max(np.einsum("...kj,kj->...k", rel, shape.edge_normals), axis=-1)
     return np.where(inside_depth <= 0, inside_depth, gap)
 
 
 def _check(robot: PosedRobot, obstacle_shape: Shape, centres: ArrayLike) -> FloatArray:
-    if not isinstance(obstacle_shape, Circle | Polygon):
+    if not isinstance(obstacle_shape, Circle | Polygon | SimplePolygon):
         raise TypeError(
-            f"obstacle_shape must be a Circle or Polygon, got {type(obstacle_shape).__name__}"
+            "obstacle_shape must be a Circle or Polygon (or SimplePolygon), got "
+            f"{type(obstacle_shape).__name__}"
         )
     c = np.asarray(centres, dtype=float)
     n = robot.poses.shape[0]
@@ -309,8 +499,8 @@ def _pick(a: FloatArray, idx: NDArray[np.intp]) -> FloatArray:
     return np.take(a, idx, axis=-1)
 
 
-def _polygon(shape: Shape) -> Polygon:
-    if not isinstance(shape, Polygon):
+def _polygon(shape: Shape) -> Polygon | SimplePolygon:
+    if isinstance(shape, Circle):
         raise TypeError("the robot is a circle: it has no vertices or edge normals")
     return shape
 
@@ -342,23 +532,25 @@ def _disc_meets_polygon(
 
 
 def _polygons_meet(
-    robot: PosedRobot,
-    idx: NDArray[np.intp],
+    robot_shape: Polygon,
+    offsets: FloatArray,
+    normals: FloatArray,
     rx: FloatArray,
     ry: FloatArray,
     obstacle: Polygon,
 ) -> BoolArray:
-    """Separating-axis test of the robot polygon at the selected poses against the
-    obstacle polygon; (rx, ry) (M,) is the robot origin relative to the obstacle centre.
+    """Separating-axis test of a convex robot polygon at the selected poses against the
+    obstacle polygon: ``offsets`` and ``normals`` (2, K_r, M) its vertices relative to
+    the robot origin and its edge normals, rotated by each heading; (rx, ry) (M,) the
+    robot origin relative to the obstacle centre.
 
     Two convex polygons are disjoint iff on some edge normal of either the projections
     are disjoint: max of one < min of the other. Equality (touching) is no separation.
     Everything is measured relative to the robot origin (robot axes) or the obstacle
     centre (obstacle axes), so no projection carries a large world coordinate.
     """
-    robot_shape = _polygon(robot.shape)
-    ox, oy = _pick(robot._offsets, idx)  # (K_r, M): robot vertices - robot origin
-    nx, ny = _pick(robot._normals, idx)  # (K_r, M): world-frame robot edge normals
+    ox, oy = offsets  # (K_r, M): robot vertices - robot origin
+    nx, ny = normals  # (K_r, M): world-frame robot edge normals
     w = obstacle.vertices  # obstacle vertices - obstacle centre (world axes)
     wx, wy = w[:, 0, None], w[:, 1, None]
     separated = np.zeros(rx.shape, dtype=bool)
@@ -372,13 +564,23 @@ def _polygons_meet(
         separated |= lowest > robot_extent[j]
     # Obstacle axis k (fixed): the robot's vertices relative to the obstacle centre are
     # r + R v_i.
-    normals = obstacle.edge_normals
-    obstacle_extent = np.max(w @ normals.T, axis=0)
-    for (mx, my), extent in zip(normals, obstacle_extent, strict=True):
+    obstacle_normals = obstacle.edge_normals
+    obstacle_extent = np.max(w @ obstacle_normals.T, axis=0)
+    for (mx, my), extent in zip(obstacle_normals, obstacle_extent, strict=True):
         lowest = np.min(mx * ox + my * oy, axis=0)  # (K_r, M) -> (M,)
         lowest += mx * rx + my * ry
         separated |= lowest > extent
     return ~separated
 
 
-__all__ = ["PosedRobot", "sampled_collisions", "sampled_collisions_fcl", "signed_distance"]
+__all__ = [
+    "PART_PAIR_BUDGET",
+    "PartPlan",
+    "PosedRobot",
+    "SampledCollisions",
+    "part_plan",
+    "sampled_collisions",
+    "sampled_collisions_counted",
+    "sampled_collisions_fcl",
+    "signed_distance",
+]

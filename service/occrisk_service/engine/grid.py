@@ -29,6 +29,9 @@ Geometry
   polygon's outward edge normals. For two closed convex polygons a separating line
   exists iff one of them lies strictly outside an edge line of the other, so these
   one-sided tests are exact.
+* Non-convex polygon vs box: it overlaps the box iff one of its convex parts
+  (``shape.convex_parts``) does, each by the test above; the candidate window comes
+  from its convex hull.
 
 Candidate cells come from the footprint's axis-aligned bounding box at each pose: a
 window of ``m x m`` cells with ``m = floor(D / h) + 2`` (D = circle diameter or the
@@ -59,7 +62,7 @@ from scipy.stats import norm, qmc
 
 from .errors import InvalidInputError
 from .gaussian import as_covariances
-from .shapes import Circle, Polygon, Shape, bounding_radius, posed_vertices
+from .shapes import Circle, Polygon, Shape, SimplePolygon, bounding_radius, posed_vertices
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -283,29 +286,41 @@ def probabilities_from_ros(data: ArrayLike, unknown_prior: float) -> FloatArray:
 
 
 @dataclass(frozen=True, eq=False)
+class _Part:
+    """A convex polygon of the footprint with its separating-axis data (body frame)."""
+
+    polygon: Polygon
+    normals: FloatArray  # (E, 2) outward unit normals
+    support: FloatArray  # (E,) max_v v . n_k
+
+
+@dataclass(frozen=True, eq=False)
 class _Footprint:
     """Precomputed footprint data for one (shape, resolution)."""
 
     m: int  # candidate window side (cells)
     reach: float  # the footprint lies within this distance (m) of its pose
     radius: float  # circle radius; 0 for polygons
-    polygon: Polygon | None  # body frame
-    normals: FloatArray | None  # (E, 2) body frame outward unit normals
-    support: FloatArray | None  # (E,) max_v v . n_k in the body frame
+    polygon: Polygon | None  # body frame: the polygon, or the hull of a non-convex one
+    parts: tuple[_Part, ...]  # its convex parts (the polygon itself if convex); () for a circle
 
 
 def _footprint(shape: Shape, h: float) -> _Footprint:
     if isinstance(shape, Circle):
         diameter = 2.0 * shape.radius
         m = int(np.floor(diameter / h * (1.0 + 1e-12))) + 2
-        return _Footprint(m, float(shape.radius), float(shape.radius), None, None, None)
-    if isinstance(shape, Polygon):
-        v = shape.vertices
+        return _Footprint(m, float(shape.radius), float(shape.radius), None, ())
+    if isinstance(shape, Polygon | SimplePolygon):
+        hull = shape.hull
+        v = hull.vertices
         diameter = float(np.max(np.linalg.norm(v[:, None, :] - v[None, :, :], axis=-1)))
         m = int(np.floor(diameter / h * (1.0 + 1e-12))) + 2
-        n = shape.edge_normals
-        support = np.einsum("kj,kj->k", n, v)  # edge k's own vertices attain the maximum
-        return _Footprint(m, bounding_radius(shape), 0.0, shape, n, support)
+        parts = []
+        for part in shape.convex_parts:
+            n = part.edge_normals
+            support = np.einsum("kj,kj->k", n, part.vertices)  # edge k's own vertices attain it
+            parts.append(_Part(part, n, support))
+        return _Footprint(m, bounding_radius(shape), 0.0, hull, tuple(parts))
     raise InvalidInputError("shape must be a Circle or a Polygon", ("shape",))
 
 
@@ -367,31 +382,41 @@ def _overlap_chunk(
     by1 = oy + (j + 1) * h - py[:, None]
     in_i = (i >= 0) & (i < grid.width)  # cells outside the grid have p = 0: drop them
     in_j = (j >= 0) & (j < grid.height)
+    hit: BoolArray | None = None
     if fp.polygon is None:
         # Squared distance from the centre to [bx0, bx1] (inf outside the grid).
         dx2 = np.where(in_i, np.maximum(np.maximum(bx0, -bx1), 0.0) ** 2, np.inf)
         dy2 = np.where(in_j, np.maximum(np.maximum(by0, -by1), 0.0) ** 2, np.inf)
         hit = dy2[:, :, None] + dx2[:, None, :] <= fp.radius**2  # (n, mj, mi)
     else:
-        assert fp.normals is not None and fp.support is not None
-        # Box edges (both sides of each box axis).
-        okx = in_i & (bx0 <= (xhi - px)[:, None]) & (bx1 >= (xlo - px)[:, None])
-        oky = in_j & (by0 <= (yhi - py)[:, None]) & (by1 >= (ylo - py)[:, None])
-        hit = oky[:, :, None] & okx[:, None, :]
-        # Polygon edges: separated iff the box lies strictly outside the edge line, i.e.
-        # min over box corners of (corner - pose) . n_k > support_k (rotation-invariant).
+        # A footprint overlaps a cell iff one of its convex parts does (the polygon
+        # itself if convex, so then this loop runs once, on the vertices posed above).
         c, s = np.cos(hd)[:, None], np.sin(hd)[:, None]
-        nbx, nby = fp.normals[:, 0], fp.normals[:, 1]
-        nx = c * nbx - s * nby  # (n, E)
-        ny = s * nbx + c * nby
-        proj = np.empty(hit.shape)
-        ok = np.empty(hit.shape, dtype=bool)
-        for k in range(len(fp.support)):  # E edges; each test is an (n, m, m) outer sum
-            ax = np.minimum(bx0 * nx[:, k, None], bx1 * nx[:, k, None])
-            ay = np.minimum(by0 * ny[:, k, None], by1 * ny[:, k, None])
-            np.add(ay[:, :, None], ax[:, None, :], out=proj)
-            np.less_equal(proj, fp.support[k], out=ok)
-            hit &= ok
+        proj = np.empty((len(pos), m, m))
+        ok = np.empty((len(pos), m, m), dtype=bool)
+        for part in fp.parts:
+            if part.polygon is not fp.polygon:
+                pv = posed_vertices(part.polygon, pos, hd)
+                xlo, ylo = pv[..., 0].min(axis=1), pv[..., 1].min(axis=1)
+                xhi, yhi = pv[..., 0].max(axis=1), pv[..., 1].max(axis=1)
+            # Box edges (both sides of each box axis).
+            okx = in_i & (bx0 <= (xhi - px)[:, None]) & (bx1 >= (xlo - px)[:, None])
+            oky = in_j & (by0 <= (yhi - py)[:, None]) & (by1 >= (ylo - py)[:, None])
+            part_hit = oky[:, :, None] & okx[:, None, :]
+            # Polygon edges: separated iff the box lies strictly outside the edge line,
+            # i.e. min over box corners of (corner - pose) . n_k > support_k
+            # (rotation-invariant).
+            nbx, nby = part.normals[:, 0], part.normals[:, 1]
+            nx = c * nbx - s * nby  # (n, E)
+            ny = s * nbx + c * nby
+            for k in range(len(part.support)):  # E edges; each an (n, m, m) outer sum
+                ax = np.minimum(bx0 * nx[:, k, None], bx1 * nx[:, k, None])
+                ay = np.minimum(by0 * ny[:, k, None], by1 * ny[:, k, None])
+                np.add(ay[:, :, None], ax[:, None, :], out=proj)
+                np.less_equal(proj, part.support[k], out=ok)
+                part_hit &= ok
+            hit = part_hit if hit is None else hit | part_hit
+        assert hit is not None
     flat = (j * grid.width)[:, :, None] + i[:, None, :]
     return np.where(hit, flat, -1).reshape(len(pos), m * m)
 
@@ -801,7 +826,7 @@ def _seed(seed: Any) -> int:
 
 
 def _check_shape(shape: Any) -> None:
-    if not isinstance(shape, Circle | Polygon):
+    if not isinstance(shape, Circle | Polygon | SimplePolygon):
         raise InvalidInputError("shape must be a Circle or a Polygon", ("shape",))
 
 

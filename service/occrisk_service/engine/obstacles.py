@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from .disc import p_disc
 from .errors import InvalidInputError
 from .region import minkowski_sum, p_convex_polygon, p_rounded_polygon_bounds
-from .shapes import Circle, Polygon, Shape, bounding_radius, inscribed_radius
+from .shapes import Circle, ConvexShape, Polygon, Shape, bounding_radius, inscribed_radius
 
 FloatArray = NDArray[np.float64]
 
@@ -44,6 +44,26 @@ TURNING_POLYGON_METHOD = (
     "turning_robot_bounds: the robot, whatever its heading, lies inside its bounding "
     "circle and contains its inscribed circle; obstacle + those discs bound the collision "
     "region (Gaussian integrals over polygon + 64-gon), upper and lower"
+)
+NONCONVEX_POLYGON_METHOD = (
+    "convex_hull_bounds: a shape is not convex; upper bound: exact Gaussian integral over "
+    "the Minkowski sum of the convex hulls, obstacle hull + (-robot hull), which contains "
+    "the collision region; lower bound: the same over obstacle part + (-robot part), the "
+    "largest-area convex part of each non-convex shape (a convex shape is its own part), "
+    "which the collision region contains (the robot does not turn)"
+)
+NONCONVEX_ROUNDED_METHOD = (
+    "convex_hull_bounds: the polygon is not convex; upper bound: the outer "
+    "rounded_polygon_bounds integral (polygon + circumscribed 64-gon of the disc) over its "
+    "convex hull, which contains it; lower bound: the inner one (polygon + inscribed "
+    "64-gon) over its largest-area convex part, which it contains"
+)
+NONCONVEX_TURNING_METHOD = (
+    "convex_hull_bounds, turning robot: the robot, whatever its heading, lies inside its "
+    "bounding circle and contains its inscribed circle (0 if it does not contain its own "
+    "origin); upper bound: Gaussian integral over the obstacle's convex hull + the "
+    "bounding disc, lower bound: over the obstacle's largest-area convex part + the "
+    "inscribed disc (polygon + 64-gon; for a circular obstacle the disc of summed radii)"
 )
 
 
@@ -177,6 +197,11 @@ def analytic_collision(
       and contains its inscribed circle (0 if it does not contain its own origin),
       which bound the region from outside and inside.
 
+    A non-convex polygon on either side gives kind ``"upper_bound"``: the region
+    built as above from the convex HULLS contains the collision region (upper bound),
+    and the one built from the largest-area convex PART of each non-convex shape (for
+    a turning robot: its inscribed circle) is contained in it (lower bound).
+
     Parameters
     ----------
     robot_shape : Shape
@@ -187,6 +212,55 @@ def analytic_collision(
         Whether the robot's footprint rotates with a (random) heading.
     """
     obs = obstacle.shape
+    if not (robot_shape.is_convex and obs.is_convex):
+        return _non_convex_collision(robot_shape, relative_mean, relative_cov, obs, robot_turns)
+    # A convex shape is its own hull.
+    return _convex_collision(robot_shape.hull, relative_mean, relative_cov, obs.hull, robot_turns)
+
+
+def _non_convex_collision(
+    robot_shape: Shape,
+    relative_mean: FloatArray,
+    relative_cov: FloatArray,
+    obs: Shape,
+    robot_turns: bool,
+) -> AnalyticCollision:
+    """Bounds from convex stand-ins: the collision region of ``outside`` (the hulls, or
+    the turning robot's bounding circle) contains the true one, that of ``inside`` (the
+    largest convex parts, or its inscribed circle) is contained in it."""
+    states = relative_mean.shape[0]
+    turning = robot_turns and not isinstance(robot_shape, Circle)
+    inside_robot: ConvexShape | None
+    if turning:
+        outside_robot: ConvexShape = Circle(robot_shape.bounding_radius)
+        inner = robot_shape.inscribed_radius
+        inside_robot = Circle(inner) if inner > 0 else None
+        method = NONCONVEX_TURNING_METHOD
+    else:
+        outside_robot, inside_robot = robot_shape.hull, robot_shape.convex_parts[0]
+        polygons = not isinstance(robot_shape, Circle) and not isinstance(obs, Circle)
+        method = NONCONVEX_POLYGON_METHOD if polygons else NONCONVEX_ROUNDED_METHOD
+    outside = _convex_collision(outside_robot, relative_mean, relative_cov, obs.hull, False)
+    lower = np.zeros(states)
+    if inside_robot is not None:
+        inside = _convex_collision(
+            inside_robot, relative_mean, relative_cov, obs.convex_parts[0], False
+        )
+        lower = inside.value if inside.lower_bound is None else inside.lower_bound
+    # Rounding (~1e-16) must not put the bounds out of order.
+    return AnalyticCollision(
+        np.maximum(outside.value, lower), "upper_bound", method, np.minimum(lower, outside.value)
+    )
+
+
+def _convex_collision(
+    robot_shape: ConvexShape,
+    relative_mean: FloatArray,
+    relative_cov: FloatArray,
+    obs: ConvexShape,
+    robot_turns: bool,
+) -> AnalyticCollision:
+    """:func:`analytic_collision` for two convex shapes."""
     if isinstance(robot_shape, Circle) and isinstance(obs, Circle):
         radius = robot_shape.radius + obs.radius
         return AnalyticCollision(

@@ -28,7 +28,7 @@ from .deadline import Deadline
 from .deadline import check as check_deadline
 from .errors import InvalidInputError
 from .gaussian import covariance_factor
-from .geometry import PosedRobot, sampled_collisions
+from .geometry import PosedRobot, sampled_collisions_counted
 from .intervals import clopper_pearson_upper, wilson_interval
 from .motion import MotionModel
 from .obstacles import Obstacle, analytic_collisions, relative_position
@@ -367,6 +367,7 @@ def monte_carlo_run(
     centre_factors = [covariance_factor(o.cov) for o in world.obstacles]
     grid_seeds = [streams.grid_seed(g.id) for g in world.grids]
     moments = MomentAccumulator()
+    fcl_queries = 0
     size = chunk_samples(steps)
     for start in range(0, n, size):
         check_deadline(deadline)
@@ -384,7 +385,9 @@ def monte_carlo_run(
             world.obstacles, centre_factors, counts.obstacles, strict=True
         ):
             z = streams.standard_normal(OBSTACLE, start, stop, 2, obstacle.id)
-            hits = sampled_collisions(posed, obstacle.shape, obstacle.mean + z @ factor.T)
+            found = sampled_collisions_counted(posed, obstacle.shape, obstacle.mean + z @ factor.T)
+            hits = found.hits
+            fcl_queries += found.fcl_queries
             total += hits.sum(axis=0)
             any_hit |= hits.any(axis=1)
         for g, seed, total in zip(world.grids, grid_seeds, counts.grids, strict=True):
@@ -397,7 +400,7 @@ def monte_carlo_run(
     mean, cov = moments.result()
     if not np.all(np.isfinite(cov)):
         raise _overflowed("the sample covariance")
-    return counts, MonteCarloSummary(n, options.seed, mean, cov, 0)
+    return counts, MonteCarloSummary(n, options.seed, mean, cov, fcl_queries)
 
 
 def assess(

@@ -58,8 +58,7 @@ def shape_of(spec: wire.Circle | wire.Rectangle | wire.Polygon, loc: Loc) -> sha
             return shapes.Circle(spec.radius)
         if isinstance(spec, wire.Rectangle):
             return shapes.rectangle(spec.length, spec.width, spec.yaw)
-        body = shapes.Polygon(np.asarray(spec.vertices, dtype=float))
-        return shapes.Polygon(body.vertices @ shapes.rotation(spec.yaw).T)
+        return shapes.polygon_shape(spec.vertices, spec.yaw)
 
 
 def motion_model(
