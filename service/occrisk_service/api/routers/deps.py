@@ -29,9 +29,25 @@ _REASONS = {
 }
 
 
+_HEADERS = {
+    401: {"WWW-Authenticate": {"description": "Bearer", "schema": {"type": "string"}}},
+    503: {
+        "Retry-After": {
+            "description": "seconds to wait, when the service is busy",
+            "schema": {"type": "integer"},
+        }
+    },
+}
+
+
 def errors(*statuses: int) -> dict[int | str, dict]:
     """OpenAPI entries of the error statuses a route can answer, all with the one body."""
-    return {s: {"model": wire.ErrorResponse, "description": _REASONS[s]} for s in statuses}
+    out: dict[int | str, dict] = {}
+    for s in statuses:
+        out[s] = {"model": wire.ErrorResponse, "description": _REASONS[s]}
+        if s in _HEADERS:
+            out[s]["headers"] = _HEADERS[s]
+    return out
 
 
 #: What every compute route can answer besides 200.
