@@ -358,6 +358,74 @@ def test_batch_mixes_paths_consistently():
     assert np.all(np.abs(np.expm1(batch[finite] - np.array(single)[finite])) <= 1e-13)
 
 
+def _heterogeneous_rows(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``n`` rows mixing every path: quadrature in y and in psi, small discs, rank one,
+    zero covariance, far tails and screened entries, over many scales."""
+    rng = np.random.default_rng(seed)
+    means, covs, radii = [], [], []
+    kinds = ["inside", "tail", "tail", "small", "rank1", "zero", "far", "elongated"]
+    for i in range(n):
+        kind = kinds[i % len(kinds)]
+        radius = float(10 ** rng.uniform(-2, 2))
+        deg, phi = rng.uniform(0, 180), rng.uniform(0, 2 * math.pi)
+        u = np.array([math.cos(phi), math.sin(phi)])
+        if kind == "small":  # R / sigma from 1e-15 to 1e-3
+            sy = radius * 10 ** rng.uniform(3, 15)
+            cov = cov_of(sy * 10 ** rng.uniform(0, 2), sy, deg)
+            mean = u * sy * rng.uniform(0, 4)
+        elif kind == "rank1":
+            cov = cov_of(radius * 10 ** rng.uniform(-3, 1), 0.0, deg)
+            mean = u * radius * rng.uniform(0, 3)
+        elif kind == "zero":
+            cov, mean = np.zeros((2, 2)), u * radius * rng.uniform(0, 2)
+        else:
+            sx = radius * 10 ** rng.uniform(-4, 2)
+            ratio = 10 ** rng.uniform(4, 7) if kind == "elongated" else 10 ** rng.uniform(0, 3)
+            cov = cov_of(sx, sx / ratio, deg)
+            if kind == "inside":
+                mean = u * radius * rng.uniform(0, 1.2)
+            else:  # Mahalanobis distance beyond the disc: P from ~1 to 1e-250, or screened
+                k = rng.uniform(1500, 3000) if kind == "far" else rng.uniform(0, 33)
+                mean = _toward(math.degrees(phi), cov, k, radius)
+        means.append(mean)
+        covs.append(cov)
+        radii.append(radius)
+    return np.array(means), np.array(covs), np.array(radii)
+
+
+def test_batch_equals_row_by_row():
+    """Many heterogeneous rows in one call give each row's own result: the vectorized
+    steps (searches, quadrature blocks, retries on a subset) never couple rows."""
+    means, covs, radii = _heterogeneous_rows(160, seed=11)
+    batch = log_p_disc(means, covs, radii)
+    single = np.array(
+        [log_p_disc(m[None], c[None], r)[0] for m, c, r in zip(means, covs, radii, strict=True)]
+    )
+    np.testing.assert_array_equal(np.isfinite(batch), np.isfinite(single))
+    finite = np.isfinite(batch)
+    assert finite.sum() > 120  # the far rows are screened to -inf, the rest are not
+    assert np.all(np.abs(np.expm1(batch[finite] - single[finite])) <= 1e-12)
+    # Reordered and duplicated within one call: still each row's own result.
+    order = np.concatenate([np.arange(160)[::-1], np.arange(0, 160, 3)])
+    again = log_p_disc(means[order], covs[order], radii[order])
+    np.testing.assert_array_equal(np.isfinite(again), np.isfinite(single[order]))
+    fin = np.isfinite(again)
+    assert np.all(np.abs(np.expm1(again[fin] - single[order][fin])) <= 1e-12)
+
+
+def test_kronrod_rule_is_exact():
+    """The embedded rules: Kronrod exact to degree 47, its Gauss part the 15-point rule."""
+    x, w = disc._GK_X, disc._GK_W
+    assert x.shape == (31,) and np.all(np.diff(x) > 0)
+    for k in range(48):
+        exact = 2.0 / (k + 1) if k % 2 == 0 else 0.0
+        assert abs(w[:, 0] @ x**k - exact) <= 1e-15, k
+    gauss = w[:, 0] - w[:, 1]
+    nodes, weights = np.polynomial.legendre.leggauss(15)
+    np.testing.assert_allclose(x[gauss != 0.0], nodes, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(gauss[gauss != 0.0], weights, rtol=0, atol=1e-14)
+
+
 def test_far_below_underflow_log_is_accurate():
     mean, cov = _toward(140.0, _ANISO, 120.0), _ANISO  # P ~ 1e-3057
     ref = ref_p(mean, cov, 1.0)

@@ -29,14 +29,22 @@ where ``mu(y) = m_x + k (y - m_y)`` and ``sigma^2 = det(Sigma) / s_y^2`` describ
 rotation, ~1e-16 * s_x / s_y; carrying it makes the change of frame exact.)
 
 The integrand is log-concave in ``y`` (Prekopa), hence unimodal. Its mode is found
-by a vectorized golden-section search, the interval is clipped by bisection where
-the integrand is ``exp(-60)`` below the mode, and the rest is composite
-Gauss–Legendre, either in ``y`` (intervals well inside the chord) or in ``psi``
-with ``y = R cos(psi)`` (near an end of the chord, where ``c(y)`` has a
-square-root singularity that the substitution removes). Panels are doubled until
-two successive estimates agree to 1e-12; the few entries that do not converge
-are redone with adaptive ``scipy.integrate.quad``. Everything is done in log
-space, so far tails come back as themselves, not as 0.
+by Newton steps on the analytic first and second derivatives of ``log h``, from the
+better of two guesses (almost always within half a peak width already) and
+safeguarded by bisection; the interval is clipped where the integrand is
+``exp(-36)`` below the mode, by tangent steps from outside (a tangent of a concave
+function lies above it, so a clip point never cuts into the mass); the rest is
+Gauss–Kronrod, one panel each side of the mode, either in ``y`` (intervals well
+inside the chord) or in ``psi`` with ``y = R cos(psi)`` (near an end of the chord,
+where ``c(y)`` has a square-root singularity that the substitution removes). The
+31-point Kronrod rule embeds the 15-point Gauss rule; their difference is the
+error of the Gauss rule, far above that of the Kronrod rule (exact to degree 47
+against 29). Entries where the two differ by more than 1e-7 are redone with 2, 4,
+then 8 panels a side; the few that still do not converge are redone with adaptive
+``scipy.integrate.quad``. Each step treats all entries at once with array
+operations (a loop runs over a few fixed steps, or over blocks of entries, never
+one entry at a time, except for that last resort), entries never interact, and
+everything is done in log space, so far tails come back as themselves, not as 0.
 
 A disc small next to ``Sigma`` (``R^2 tr(Sigma^-1) <= 2e-6``, i.e. ``R`` below ~1e-3
 of the smaller standard deviation) is not integrated: there the offsets from
@@ -105,23 +113,82 @@ _MIN_VARIANCE = 1e-280  # all |Sigma_ij| below this (R = 1 units): Sigma treated
 # Mean further than this many standard deviations outside the strip |y| <= R or
 # |x| <= R: log P < -5e5 by a 1-D bound; reported as P = 0, log P = -inf.
 _SCREEN_Z = 1e3
-_LOG_DROP = 60.0  # clip where the integrand is exp(-60) below its mode
-_GOLDEN_ITERS = 48  # bracket shrinks by 0.618**48 ~ 1e-10
-_CLIP_ITERS = 36
+# Clip where the integrand is exp(-36) below its mode. By log-concavity the mass cut
+# off each side is below exp(-36) = 2.3e-16 of the mass kept on that side.
+_LOG_DROP = 36.0
+# The mode is taken as found when a Newton step from the point is below this many
+# peak widths (log h then within 0.125 of its maximum: it only scales the integrand
+# and splits the interval). Entries not there at the start take up to _NEWTON_ITERS
+# safeguarded steps, on their own.
+_MODE_TOL = 0.5
+_NEWTON_ITERS = 80
+_CLIP_STEPS = 1  # evaluations per clip point (each a tangent step from the last)
 _END_SNAP = 0.01  # clip points this close to an end (in interval lengths) snap to it
-_GL_NODES = 24
-_PANELS = (2, 4, 8, 16)  # panels per entry, doubled until two estimates agree
-_CONVERGED_RTOL = 1e-12
+_PANELS = (1, 2, 4, 8)  # Gauss-Kronrod panels each side of the mode, until converged
+_BLOCK_NODES = 16384  # quadrature nodes evaluated at once (temporaries stay in cache)
+# Accept the Kronrod estimate when it is within this of the embedded Gauss one. For an
+# analytic integrand the Gauss error goes as rho^-30 and the Kronrod one as rho^-48.
+# Measured on 5,000 random entries against the previous, independently validated
+# implementation: with |K - G| below 3e-7 the Kronrod estimate was within 3e-15 of it
+# (beyond rounding in far tails), up to 1e-6 within 3e-14.
+_CONVERGED_RTOL = 1e-7
 _QUAD_EPSREL = 1e-13
 # R^2 tr(Sigma^-1) at most this (R below ~1e-3 of the smaller standard deviation):
 # the small-disc expansion, relative error below this squared / 8 = 5e-13.
 _SMALL_TRACE = 2e-6
 
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(_GL_NODES)
-_GL8_X, _GL8_W = np.polynomial.legendre.leggauss(8)
+# QUADPACK's 31-point Kronrod rule (qk31, computed in 80-digit arithmetic by L. W.
+# Fullerton): the positive nodes, of which 2, 4, ..., 16 are those of the 15-point
+# Gauss rule, with weights _WG15.
+_XK31 = (
+    0.998002298693397060285172840152271, 0.987992518020485428489565718586613,
+    0.967739075679139134257347978784337, 0.937273392400705904307758947710209,
+    0.897264532344081900882509656454496, 0.848206583410427216200648320774217,
+    0.790418501442465932967649294817947, 0.724417731360170047416186054613938,
+    0.650996741297416970533735895313275, 0.570972172608538847537226737253911,
+    0.485081863640239680693655740232351, 0.394151347077563369897207370981045,
+    0.299180007153168812166780024266389, 0.201194093997434522300628303394596,
+    0.101142066918717499027074231447392, 0.0,
+)  # fmt: skip
+_WK31 = (
+    0.005377479872923348987792051430128, 0.015007947329316122538374763075807,
+    0.025460847326715320186874001019653, 0.035346360791375846222037948478360,
+    0.044589751324764876608227299373280, 0.053481524690928087265343147239430,
+    0.062009567800670640285139230960803, 0.069854121318728258709520077099147,
+    0.076849680757720378894432777482659, 0.083080502823133021038289247286104,
+    0.088564443056211770647275443693774, 0.093126598170825321225486872747346,
+    0.096642726983623678505179907627589, 0.099173598721791959332393173484603,
+    0.100769845523875595044946662617570, 0.101330007014791549017374792767493,
+)  # fmt: skip
+_WG15 = (
+    0.030753241996117268354628393577204, 0.070366047488108124709267416450667,
+    0.107159220467171935011869546685869, 0.139570677926154314447804794511028,
+    0.166269205816993933553200860481209, 0.186161000015562211026800561866423,
+    0.198431485327111576456118326443839, 0.202578241925561272880620199967519,
+)  # fmt: skip
+
+
+def _kronrod() -> tuple[FloatArray, FloatArray]:
+    """The 31 nodes on [-1, 1] and a (31, 2) matrix of weights: Kronrod, Kronrod - Gauss."""
+    half, wk = np.array(_XK31), np.array(_WK31)
+    wg = np.zeros(half.size)
+    wg[1::2] = _WG15
+    x = np.concatenate([-half, half[-2::-1]])
+    w = np.stack([wk, wk - wg], axis=1)
+    return x, np.concatenate([w, w[-2::-1]])
+
+
+_GK_X, _GK_W = _kronrod()
+# Gauss-Legendre rules with nodes on [0, 1] for a narrow chord's mass, with the reach
+# of w (|a| + w + 1) up to which each is exact to rounding (see _log_chord_mass).
+_FLAT_RULES = tuple(
+    (0.5 * (x + 1.0), w) for x, w in (np.polynomial.legendre.leggauss(n) for n in (4, 6, 8))
+)
+_FLAT_REACH = np.array([0.1, 0.5])
+_FEW = 1024  # below this many entries, numpy's per-call cost outweighs per-element cost
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
-_GOLD = 0.5 * (math.sqrt(5.0) - 1.0)
+_EXP_FLOOR = -690.0  # see _exp_floored
 _EPS = float(np.finfo(float).eps)
 
 
@@ -201,7 +268,10 @@ def log_p_disc(mean: ArrayLike, cov: ArrayLike, radius: ArrayLike) -> FloatArray
         As :func:`p_disc`.
     """
     m, s, r = _validate(mean, cov, radius)
-    return _log_p(m, s, r)
+    # Infinities and NaN are handled where they arise (0 * inf at the chord ends,
+    # exp underflow in far tails, ...); floating-point warnings would only be noise.
+    with np.errstate(all="ignore"):
+        return _log_p(m, s, r)
 
 
 # --------------------------------------------------------------------------
@@ -231,45 +301,93 @@ def _validate(
 # --------------------------------------------------------------------------
 
 
+def _exp_floored(x: FloatArray) -> FloatArray:
+    """``exp(x)`` in place, with ``x`` raised to at least -690 first.
+
+    Results below ~1e-308 are subnormal, and numpy's exp and the products that
+    follow take ~100 times longer on them. Every use here ends up adding such a value
+    (times modest factors) to something far larger, so 1e-300 instead of a smaller
+    number changes no result.
+    """
+    np.maximum(x, _EXP_FLOOR, out=x)
+    return np.exp(x, out=x)
+
+
+def _flat_integral(a: FloatArray, w: FloatArray, t: FloatArray, weights: FloatArray) -> FloatArray:
+    """``int_0^w exp(-v a - v^2 / 2) dv`` by Gauss-Legendre (nodes ``t`` on [0, 1])."""
+    v = t[:, None] * w  # (nodes, n): numpy is fast along the long axis
+    e = 0.5 * v
+    e += a
+    e *= v
+    np.negative(e, out=e)
+    np.exp(e, out=e)
+    integral = weights @ e
+    integral *= 0.5 * w
+    return integral
+
+
 def _log_chord_mass(alpha: FloatArray, beta: FloatArray, width: FloatArray) -> FloatArray:
     """``log(Phi(alpha) - Phi(-beta))`` elementwise, for ``beta >= 0``, ``alpha <= beta``.
 
     ``width = alpha + beta`` is passed separately because callers know it more
-    accurately than the sum (it is ``2 c / sigma``).
+    accurately than the sum (it is ``2 c / sigma``). Any shape. Like every helper
+    below, it runs with floating-point warnings off (:func:`log_p_disc` sets that).
+
+    What matters is the absolute error of the logarithm (it is the relative error of
+    the integrand): each of the three cases below keeps it to a few ulps of
+    ``max(1, |log|)`` (checked against mpmath).
     """
-    out = np.empty(alpha.shape)
-    inner = alpha > 0.0  # the interval straddles 0
-    if np.any(inner):
-        a, b = alpha[inner], beta[inner]
-        tails = special.ndtr(-a) + special.ndtr(-b)
-        # Near 1: log1p of the two tails. Otherwise a sum of two positive erf values,
-        # which has no cancellation even for a tiny chord.
-        with np.errstate(divide="ignore"):
-            near_one = np.log1p(-np.minimum(tails, 0.5))
-            central = np.log(0.5 * (special.erf(a * _INV_SQRT2) + special.erf(b * _INV_SQRT2)))
-        out[inner] = np.where(tails < 0.5, near_one, central)
-    lower = ~inner  # both limits <= 0: Phi(alpha) - Phi(alpha - width), lower tail
-    if np.any(lower):
-        a, b, w = alpha[lower], beta[lower], width[lower]
-        la = special.log_ndtr(a)
-        x = special.log_ndtr(-b) - la  # <= 0
-        res = np.empty_like(a)
-        wide = x < -0.5
-        with np.errstate(divide="ignore"):
-            res[wide] = la[wide] + np.log(-np.expm1(x[wide]))
-        narrow = ~wide
-        if np.any(narrow):
-            # Phi(a) - Phi(a - w) = phi(a) * int_0^w exp(-v |a| - v^2 / 2) dv. As the
-            # inverse Mills ratio exceeds -t, w |a| + w^2 / 2 <= -x <= 0.5: the
-            # integrand is positive and nearly flat and 8-point Gauss-Legendre is
-            # exact to rounding, where the difference of two logs would cancel.
-            an, wn = -a[narrow, None], w[narrow, None]
-            v = 0.5 * wn * (_GL8_X + 1.0)
-            integral = 0.5 * wn[:, 0] * (np.exp(-v * an - 0.5 * v * v) @ _GL8_W)
-            with np.errstate(divide="ignore"):
-                res[narrow] = -0.5 * a[narrow] ** 2 - _LOG_SQRT_2PI + np.log(integral)
-        out[lower] = res
-    return out
+    shape = alpha.shape
+    alpha, beta, width = alpha.ravel(), beta.ravel(), width.ravel()
+    out = np.empty_like(alpha)
+    inner = alpha > 0.0
+    # Both limits <= 0 and w |a| + w^2 / 2 <= 0.5: a narrow chord in the lower tail.
+    narrow = ~inner & (width * (width - 2.0 * alpha) <= 1.0)
+    idx = np.flatnonzero(inner)
+    if idx.size:
+        # The interval straddles 0: a sum of two positive erf values, with no
+        # cancellation even for a tiny chord, and within an ulp of 1 for a wide one.
+        a, b = alpha[idx], beta[idx]
+        out[idx] = np.log(0.5 * (special.erf(a * _INV_SQRT2) + special.erf(b * _INV_SQRT2)))
+    idx = np.flatnonzero(narrow)
+    if idx.size:
+        # Phi(a) - Phi(a - w) = phi(a) * int_0^w exp(-v |a| - v^2 / 2) dv. With
+        # w |a| + w^2 / 2 <= 0.5 the integrand is positive and nearly flat and 8-point
+        # Gauss-Legendre is exact to rounding, where a difference would cancel; so are
+        # 4 points where w (|a| + w + 1) <= 0.1, as for most such entries, and 6 up
+        # to 0.5 (checked against mpmath).
+        a, w = -alpha[idx], width[idx]
+        if idx.size < _FEW:  # few entries: one rule, fewer numpy calls beat fewer nodes
+            integral = _flat_integral(a, w, *_FLAT_RULES[-1])
+        else:
+            rule = np.searchsorted(_FLAT_REACH, w * (a + w + 1.0))
+            integral = np.empty_like(a)
+            for j, (t, weights) in enumerate(_FLAT_RULES):
+                sel = np.flatnonzero(rule == j)
+                if sel.size:
+                    integral[sel] = _flat_integral(a[sel], w[sel], t, weights)
+        out[idx] = -0.5 * a * a - _LOG_SQRT_2PI + np.log(integral)
+    idx = np.flatnonzero(~inner & ~narrow)
+    if idx.size:
+        # Both limits <= 0, the chord wider: log Phi(a) + log(1 - ratio) with
+        # ratio = Phi(-b) / Phi(a) = (erfcx(b / sqrt 2) / erfcx(-a / sqrt 2))
+        # exp(-(b^2 - a^2) / 2) < exp(-1/2), b^2 - a^2 = w (b - a) free of cancellation.
+        # Scaled complementary error functions do not underflow however far the tail.
+        a, b, w = alpha[idx], beta[idx], width[idx]
+        ea = special.erfcx(a * -_INV_SQRT2)
+        ratio = b - a
+        ratio *= w
+        ratio *= -0.5
+        _exp_floored(ratio)
+        ratio *= special.erfcx(b * _INV_SQRT2)
+        ratio /= ea
+        np.negative(ratio, out=ratio)
+        res = np.log1p(ratio, out=ratio)
+        ea *= 0.5
+        res += np.log(ea, out=ea)
+        res -= 0.5 * a * a
+        out[idx] = res
+    return out.reshape(shape)
 
 
 # --------------------------------------------------------------------------
@@ -282,7 +400,9 @@ class _Frame:
     """Rank-2 entries in the principal frame, each field shape (M,), lengths / R-scale.
 
     The integration variable is ``d = y - m_y`` (offset from the mean along the
-    minor axis), after reflecting ``y`` so that ``m_y >= 0``.
+    minor axis), after reflecting ``y`` so that ``m_y >= 0``. Arrays of nodes have
+    shape (K, M), entries last: the fields broadcast against them, and numpy's inner
+    loops run along the long axis.
     """
 
     radius: FloatArray
@@ -299,51 +419,103 @@ class _Frame:
     d_hi: FloatArray  # R - m_y: top end of the chord
 
     def take(self, idx: IntArray) -> _Frame:
-        return _Frame(**{fl.name: getattr(self, fl.name)[idx] for fl in fields(self)})
-
-    def col(self, name: str) -> FloatArray:
-        return np.asarray(getattr(self, name))[:, None]
+        return _Frame(*(getattr(self, name)[idx] for name in _FRAME_FIELDS))
 
 
-def _log_integrand(d: FloatArray, f: _Frame, chord: FloatArray | None = None) -> FloatArray:
-    """log of the y-integrand at offsets ``d`` of shape (M, K).
+_FRAME_FIELDS = tuple(fl.name for fl in fields(_Frame))
 
-    ``chord``, if given, is ``c(y)`` computed from the end of the disc (accurate
-    when the mean is far from the disc); otherwise ``c`` is computed from ``d``.
+
+def _chord_limits(
+    d: FloatArray, f: _Frame, chord: FloatArray | None = None
+) -> tuple[BoolArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """``inside, c, alpha, beta, width`` at offsets ``d`` of shape (M,) or (K, M).
+
+    ``x | y`` has the normal mass ``Phi(alpha) - Phi(-beta)`` on the chord ``|x| <= c``,
+    ``width = alpha + beta = 2 c / sigma``. ``chord``, if given, is ``c(y)`` computed
+    from the end of the disc (accurate when the mean is far from the disc), and is
+    overwritten; otherwise ``c`` is computed from ``d``.
     """
+    c = _chord2(d, f) if chord is None else chord
+    inside = c > 0.0
     if chord is None:
-        c2 = _chord2(d, f)
-        inside = c2 > 0.0
-        c = np.sqrt(np.where(inside, c2, 1.0))
-    else:
-        inside = chord > 0.0
-        c = np.where(inside, chord, 1.0)
-    sigma = f.col("sigma")
-    mu = np.abs(f.col("m_x") + f.col("k") * d)
+        np.sqrt(c, out=c)
+    np.copyto(c, 1.0, where=~inside)
+    mu = f.k * d
+    mu += f.m_x
+    np.abs(mu, out=mu)
     den = c + mu
     # c^2 - mu^2 = R^2 - |(mu, y)|^2, either about the mean (R^2 - |m|^2 is exact)
     # or directly, whichever has the smaller rounding error.
-    lin = (2.0 * f.col("big_m") + f.col("q") * d) * d
-    about_mean = (f.col("g_hi") - lin) + f.col("g_lo")
-    d2 = np.where(np.abs(lin) < den * den, about_mean, (c - mu) * den)
-    alpha, beta, width = d2 / (den * sigma), den / sigma, 2.0 * c / sigma
-    mass = _log_chord_mass(alpha.ravel(), beta.ravel(), width.ravel()).reshape(d.shape)
-    z = d / f.col("s_y")
-    out = -0.5 * z * z - np.log(f.col("s_y")) - _LOG_SQRT_2PI + mass
-    return np.where(inside, out, -np.inf)
+    lin = f.q * d
+    lin += 2.0 * f.big_m
+    lin *= d
+    d2 = f.g_hi - lin
+    d2 += f.g_lo
+    direct = c - mu
+    direct *= den
+    np.abs(lin, out=lin)
+    np.copyto(d2, direct, where=lin >= den * den)
+    alpha = d2
+    alpha /= den
+    alpha /= f.sigma
+    beta = den
+    beta /= f.sigma
+    width = c * 2.0
+    width /= f.sigma
+    return inside, c, alpha, beta, width
+
+
+def _log_integrand(d: FloatArray, f: _Frame, chord: FloatArray | None = None) -> FloatArray:
+    """log of the y-integrand at offsets ``d`` (M,) or (K, M); ``chord`` as in _chord_limits."""
+    inside, _, alpha, beta, width = _chord_limits(d, f, chord)
+    out = _log_chord_mass(alpha, beta, width)
+    z = d / f.s_y
+    z *= z
+    z *= 0.5
+    out -= z
+    out -= np.log(f.s_y) + _LOG_SQRT_2PI
+    np.copyto(out, -np.inf, where=~inside)
+    return out
+
+
+def _log_integrand_slopes(
+    d: FloatArray, f: _Frame, second: bool
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """log h at offsets ``d`` (shape (M,)), its derivative and, if ``second``, the second.
+
+    For the mode search and the clip points only, which need a few correct digits.
+    With ``u = alpha`` and ``l = -beta`` the limits and ``M = Phi(u) - Phi(l)``,
+    ``(log M)' = (phi(u) u' - phi(l) l') / M`` and ``(log M)'' = M'' / M - (M' / M)^2``,
+    where ``c' = -y / c``, ``c'' = -R^2 / c^3`` and ``mu' = +-k``. Outside the chord the
+    slope is infinite, pointing back inside.
+    """
+    inside, c, alpha, beta, width = _chord_limits(d, f)
+    mass = _log_chord_mass(alpha, beta, width)
+    z = d / f.s_y
+    log_h = np.where(inside, -0.5 * z * z - np.log(f.s_y) - _LOG_SQRT_2PI + mass, -np.inf)
+    inv_sigma = 1.0 / f.sigma
+    dc = -(f.m_y + d) / c
+    dmu = f.k * np.sign(f.m_x + f.k * d)
+    du, dl = (dc - dmu) * inv_sigma, -(dc + dmu) * inv_sigma
+    pa = _exp_floored(-0.5 * alpha * alpha - _LOG_SQRT_2PI - mass)  # phi(u) / M
+    pb = _exp_floored(-0.5 * beta * beta - _LOG_SQRT_2PI - mass)  # phi(l) / M
+    m1 = pa * du - pb * dl
+    inv_var = 1.0 / f.s_y**2
+    slope = np.where(inside, m1 - d * inv_var, np.where(d > -f.m_y, -np.inf, np.inf))
+    if not second:
+        return log_h, slope, np.full_like(slope, np.nan)
+    ddc = -(f.radius**2) / (c * c * c) * inv_sigma  # u'' = -l''
+    m2 = pa * (ddc - alpha * du * du) + pb * (ddc - beta * dl * dl)
+    return log_h, slope, np.where(inside, m2 - m1 * m1 - inv_var, np.nan)
 
 
 def _chord2(d: FloatArray, f: _Frame) -> FloatArray:
-    """``c^2 = R^2 - y^2 = (R - y)(R + y)`` at offsets ``d`` (M, K).
+    """``c^2 = R^2 - y^2 = (R - y)(R + y)`` at offsets ``d`` (M,) or (K, M).
 
     Each factor is a difference with the nearer end of the chord, exact (Sterbenz)
     near that end, so the chord keeps its relative precision there.
     """
-    return (f.col("d_hi") - d) * (d - f.col("d_lo"))
-
-
-def _log_integrand_1d(d: FloatArray, f: _Frame) -> FloatArray:
-    return _log_integrand(d[:, None], f)[:, 0]
+    return (f.d_hi - d) * (d - f.d_lo)
 
 
 def _psi_of_d(d: FloatArray, f: _Frame) -> FloatArray:
@@ -355,22 +527,39 @@ def _psi_of_d(d: FloatArray, f: _Frame) -> FloatArray:
 def _nodes(
     f: _Frame, interior: BoolArray, v: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Offsets ``d``, Jacobians ``|dd/dv|`` and chords ``c`` at values ``v`` (M, K).
+    """Offsets ``d``, chords ``c`` and psi Jacobians at values ``v`` (K, M).
 
-    ``v`` is ``d`` itself for interior entries and ``psi`` otherwise.
+    ``v`` is ``d`` itself for interior entries and ``psi`` otherwise. The interior
+    entries must come first (:func:`_integrate` sorts them so): the others are then a
+    slice, not a gather, and the Jacobian ``|dy/dpsi|`` (K, number of psi entries)
+    is that of those last columns (1 for the interior ones).
     """
-    radius, inner = f.col("radius"), interior[:, None]
-    half = np.sin(0.5 * v)
-    d_psi = f.col("d_hi") - 2.0 * radius * half * half  # R - y = 2 R sin^2(psi/2)
-    c_psi = radius * np.sin(v)  # also |dy/dpsi|
-    d = np.where(inner, v, d_psi)
-    chord = np.where(inner, np.sqrt(np.maximum(_chord2(d, f), 0.0)), c_psi)
-    return d, np.where(inner, 1.0, c_psi), chord
+    k = int(np.count_nonzero(interior))
+    if not interior[:k].all():
+        raise AssertionError("p_disc: interior entries must come first (internal error)")
+    d, chord = np.empty_like(v), np.empty_like(v)
+    d[:, :k] = inner = v[:, :k]
+    chord[:, :k] = np.sqrt(np.maximum((f.d_hi[:k] - inner) * (inner - f.d_lo[:k]), 0.0))
+    psi, radius = v[:, k:], f.radius[k:]
+    half = np.sin(0.5 * psi)
+    d[:, k:] = f.d_hi[k:] - 2.0 * radius * half * half  # R - y = 2 R sin^2(psi/2)
+    chord[:, k:] = jac = radius * np.sin(psi)  # also |dy/dpsi|
+    return d, chord, jac
 
 
 # --------------------------------------------------------------------------
 # Core
 # --------------------------------------------------------------------------
+
+
+def _rows(*arrays: FloatArray) -> FloatArray:
+    """Arrays of shape (N,) as the rows of one (K, N) array (np.stack, but faster)."""
+    return np.concatenate(arrays).reshape(len(arrays), -1)
+
+
+def _stack(*pairs: tuple[FloatArray, FloatArray]) -> tuple[FloatArray, FloatArray]:
+    """Double-doubles (hi, lo) stacked into one, to batch an operation over them."""
+    return _rows(*(hi for hi, _ in pairs)), _rows(*(lo for _, lo in pairs))
 
 
 def _log_p(mean: FloatArray, cov: FloatArray, radius: FloatArray) -> FloatArray:
@@ -391,21 +580,30 @@ def _log_p(mean: FloatArray, cov: FloatArray, radius: FloatArray) -> FloatArray:
             "mean and the standard deviations must be below 1e100 * radius", ("mean",)
         )
 
-    rr = _two_prod(r, r)
-    # R^2 - |m|^2 as a double-double: sign and size of the gap to the boundary.
-    g = _dd_add(rr, _dd_neg(_dd_add(_two_prod(m0, m0), _two_prod(m1, m1))))
-
     # Eigen-structure on the covariance normalised by a power of two.
     zero = big <= _MIN_VARIANCE
     e_c = np.frexp(np.where(zero, 1.0, big))[1]
     an, bn, dn = (np.ldexp(v, -e_c) for v in (a, b, d))
     lam1 = 0.5 * (an + dn) + np.hypot(0.5 * (an - dn), bn)
-    dt = _dd_add(_two_prod(an, dn), _dd_neg(_two_prod(bn, bn)))
+    # Principal frame: x along the major axis (cos t, sin t).
+    theta = 0.5 * np.arctan2(2.0 * bn, an - dn)
+    cs, sn = np.cos(theta), np.sin(theta)
+
+    # Error-free products and sums, each kind batched over all the pairs that need it
+    # (for small N the count of numpy calls, not of elements, sets the time).
+    p = _two_prod(
+        _rows(r, m0, m1, an, bn, cs, sn, cs, sn, -sn, cs, sn),
+        _rows(r, m0, m1, dn, bn, cs, sn, m0, m1, m0, m1, cs),
+    )
+    rr, m00, m11, adn, bbn, cc, ss, cm0, sm1, sm0, cm1, sc = ((p[0][j], p[1][j]) for j in range(12))
+    q = _dd_add(_stack(m00, adn, cc, cm0, sm0), _stack(m11, _dd_neg(bbn), ss, sm1, cm1))
+    mm, dt, rho, mx, my = ((q[0][j], q[1][j]) for j in range(5))
+    # R^2 - |m|^2 as a double-double: sign and size of the gap to the boundary.
+    g = _dd_add(rr, _dd_neg(mm))
     det = dt[0] + dt[1]
     # Rank one: exactly singular, or a minor standard deviation below 1e-20 of the
     # lengths in play (radius, |mean|), where no float input resolves it.
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
-        minor = np.ldexp(det / lam1, e_c)
+    minor = np.ldexp(det / lam1, e_c)
     length = np.maximum(r, np.hypot(m0, m1))
     rank1 = ~zero & ((det <= _RANK_TOL * lam1 * lam1) | (minor <= (_MINOR_RTOL * length) ** 2))
     full = ~zero & ~rank1
@@ -413,18 +611,14 @@ def _log_p(mean: FloatArray, cov: FloatArray, radius: FloatArray) -> FloatArray:
     # Sigma = 0: indicator of |m| <= R, boundary included.
     out[zero] = np.where(g[0][zero] + g[1][zero] >= 0.0, 0.0, -np.inf)
 
-    # Principal frame: x along the major axis (cos t, sin t). The float rotation
-    # (c, s) is made exactly orthonormal by dividing by sqrt(c^2 + s^2).
-    theta = 0.5 * np.arctan2(2.0 * bn, an - dn)
-    cs, sn = np.cos(theta), np.sin(theta)
-    rho = _dd_add(_two_prod(cs, cs), _two_prod(sn, sn))
+    # The float rotation (c, s) is made exactly orthonormal by dividing by
+    # sqrt(c^2 + s^2): the rotated mean.
     delta = (rho[0] - 1.0) + rho[1]  # c^2 + s^2 = 1 + delta, |delta| ~ 1e-16
-    mx = _dd_add(_two_prod(cs, m0), _two_prod(sn, m1))
-    my = _dd_add(_two_prod(-sn, m0), _two_prod(cs, m1))
-    mx = _two_sum(mx[0], mx[1] - 0.5 * delta * mx[0])
-    my = _two_sum(my[0], my[1] - 0.5 * delta * my[0])
+    hi, lo = q[0][3:], q[1][3:]  # m_x and m_y
+    t = _two_sum(hi, lo - 0.5 * delta * hi)
+    mx, my = (t[0][0], t[1][0]), (t[0][1], t[1][1])
 
-    if np.any(rank1):
+    if rank1.any():
         i = rank1
         # All mass on the line y = m_y: the normal mass of its chord along x.
         myi = (my[0][i], my[1][i])
@@ -433,62 +627,63 @@ def _log_p(mean: FloatArray, cov: FloatArray, radius: FloatArray) -> FloatArray:
         sigma = np.sqrt(np.ldexp(lam1[i], e_c[i]))
         c = np.sqrt(np.maximum(c2, 0.0))
         den = c + np.abs(mx[0][i])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            alpha = (g[0][i] + g[1][i]) / (den * sigma)  # (c^2 - m_x^2) / (c + |m_x|)
-            res = _log_chord_mass(alpha, den / sigma, 2.0 * c / sigma)
+        alpha = (g[0][i] + g[1][i]) / (den * sigma)  # (c^2 - m_x^2) / (c + |m_x|)
+        res = _log_chord_mass(alpha, den / sigma, 2.0 * c / sigma)
         out[i] = np.where(c2 > 0.0, res, -np.inf)
 
-    if np.any(full):
-        i = full
-        c, s = cs[i], sn[i]
-        cc, ss, sc = _two_prod(c, c), _two_prod(s, s), _two_prod(s, c)
-        ai, bi, di = _dd(an[i]), _dd(bn[i]), _dd(dn[i])
+    if full.any():
+        i = np.flatnonzero(full)
         # Rotated covariance in double-double: the minor variance is a small
         # difference of O(lam1) terms, the cross term is at rounding level.
-        syy = _dd_add(_dd_add(_dd_mul(ss, ai), _dd_mul(sc, _dd(-2.0 * bn[i]))), _dd_mul(cc, di))
-        sxy = _dd_add(_dd_mul(sc, _two_sum(dn[i], -an[i])), _dd_mul(_dd_add(cc, _dd_neg(ss)), bi))
-        inv_rho = 1.0 - delta[i]
+        ai, bi, di = _dd(an), _dd(bn), _dd(dn)
+        u = _dd_mul(
+            _stack(ss, sc, cc, sc, _dd_add(cc, _dd_neg(ss))),
+            _stack(ai, _dd(-2.0 * bn), di, _two_sum(dn, -an), bi),
+        )
+        ss_a, sc_b, cc_d, sc_da, cs_b = ((u[0][j], u[1][j]) for j in range(5))
+        v = _dd_add(_stack(ss_a, sc_da), _stack(sc_b, cs_b))
+        syy = _dd_add((v[0][0], v[1][0]), cc_d)
+        sxy = (v[0][1], v[1][1])
+        inv_rho = 1.0 - delta
         syy_n = (syy[0] + syy[1]) * inv_rho
         k = (sxy[0] + sxy[1]) * inv_rho / syy_n
-        ec = e_c[i]
-        mxi, myi = (mx[0][i], mx[1][i]), (my[0][i], my[1][i])
         # Reflect y so that m_y >= 0: the mass then sits in the top half.
-        flip = myi[0] < 0.0
-        myi = (np.where(flip, -myi[0], myi[0]), np.where(flip, -myi[1], myi[1]))
+        flip = my[0] < 0.0
+        my = (np.where(flip, -my[0], my[0]), np.where(flip, -my[1], my[1]))
         k = np.where(flip, -k, k)
-        d_hi = _dd_add(_dd(r[i]), _dd_neg(myi))
-        d_lo = _dd_neg(_dd_add(_dd(r[i]), myi))
-        m_x, m_y = mxi[0] + mxi[1], myi[0] + myi[1]
+        ends = _dd_add(_dd(_rows(r, r)), _stack(_dd_neg(my), my))
+        m_x, m_y = mx[0] + mx[1], my[0] + my[1]
         frame = _Frame(
-            radius=r[i],
-            s_y=np.sqrt(np.ldexp(syy_n, ec)),
-            sigma=np.sqrt(np.ldexp(det[i] / syy_n, ec)),
+            radius=r,
+            s_y=np.sqrt(np.ldexp(syy_n, e_c)),
+            sigma=np.sqrt(np.ldexp(det / syy_n, e_c)),
             k=k,
             m_x=m_x,
             m_y=m_y,
             big_m=m_y + k * m_x,
             q=1.0 + k * k,
-            g_hi=g[0][i],
-            g_lo=g[1][i],
-            d_lo=d_lo[0] + d_lo[1],
-            d_hi=d_hi[0] + d_hi[1],
-        )
-        s_x = np.sqrt(np.ldexp(lam1[i], ec))
+            g_hi=g[0],
+            g_lo=g[1],
+            d_lo=-(ends[0][1] + ends[1][1]),  # -(R + m_y)
+            d_hi=ends[0][0] + ends[1][0],  # R - m_y
+        ).take(i)
+        s_x = np.sqrt(np.ldexp(lam1[i], e_c[i]))
         # One-dimensional bounds: P <= P(|y| <= R) and P <= P(|x| <= R).
-        far = ((m_y - r[i]) > _SCREEN_Z * frame.s_y) | ((np.abs(m_x) - r[i]) > _SCREEN_Z * s_x)
+        far = ((frame.m_y - frame.radius) > _SCREEN_Z * frame.s_y) | (
+            (np.abs(frame.m_x) - frame.radius) > _SCREEN_Z * s_x
+        )
         # A disc small next to Sigma: the expansion, exact to 1e-12 and free of the
         # chord ends, which an offset d from the mean cannot resolve once ulp(m_y)
         # approaches R.
         r2_tr = (frame.radius / frame.sigma) ** 2 * frame.q + (frame.radius / frame.s_y) ** 2
         small = r2_tr <= _SMALL_TRACE  # R^2 tr(Sigma^-1)
         res = np.full(frame.s_y.shape, -np.inf)
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
-            idx = np.flatnonzero(~far & small)
-            if idx.size:
-                res[idx] = _log_p_small(frame.take(idx))
-            idx = np.flatnonzero(~far & ~small)
-            if idx.size:
-                res[idx] = _integrate(frame.take(idx))
+        idx = np.flatnonzero(~far & small)
+        if idx.size:
+            res[idx] = _log_p_small(frame.take(idx))
+        idx = np.flatnonzero(~far & ~small)
+        if idx.size:
+            res[idx] = _integrate(frame.take(idx))
         out[i] = res
     # A probability cannot exceed 1; rounding in l_max + log(integral) could.
     return np.minimum(out, 0.0)
@@ -531,49 +726,56 @@ def _log_p_small(f: _Frame) -> FloatArray:
 
 
 def _integrate(f: _Frame) -> FloatArray:
-    """log P for rank-2 entries: mode, clip, then Gauss-Legendre (or quad)."""
+    """log P for rank-2 entries: mode, clip, then Gauss-Kronrod (or quad)."""
     m = f.s_y.shape[0]
-    # ---- Bracket. log h(d) = -d^2 / (2 s_y^2) + g(d) - log(s_y sqrt(2 pi)) with
-    # g = log(chord mass) <= 0, so wherever log h >= log h(d_ref) - drop we have
-    # d^2 <= d_ref^2 + 2 s_y^2 (drop - g(d_ref)). d_ref: the Gaussian peak, or a
-    # point a spike-width inside the top end when the mean is beyond it.
+    # ---- Start and bracket. Two candidates for the mode: the Gaussian peak d = 0 (or,
+    # with the mean beyond the top end, a spike-width inside that end), and the point
+    # of the circle nearest the mean in the metric of Sigma; the higher one starts the
+    # search. log h(d) = -d^2 / (2 s_y^2) + g(d) - log(s_y sqrt(2 pi)) with g = log(chord
+    # mass) <= 0, so wherever log h >= log h(d_ref) - drop, for either candidate d_ref,
+    # d^2 / (2 s_y^2) <= drop - log h(d_ref) - log(s_y sqrt(2 pi)).
     tau = np.minimum(f.radius, f.s_y * f.s_y / np.maximum(np.abs(f.d_hi), f.s_y))
-    d_ref = np.minimum(0.0, f.d_hi - tau)
-    g_ref = _log_integrand_1d(d_ref, f) + 0.5 * (d_ref / f.s_y) ** 2
-    g_ref += np.log(f.s_y) + _LOG_SQRT_2PI
-    bound = np.sqrt(d_ref * d_ref + 2.0 * f.s_y**2 * (_LOG_DROP + np.maximum(-g_ref, 0.0)))
+    cand = np.concatenate([np.minimum(0.0, f.d_hi - 0.5 * tau), _nearest_on_circle(f)])
+    both = f.take(np.concatenate([np.arange(m), np.arange(m)]))
+    fc, g1c, g2c = (t.reshape(2, m) for t in _log_integrand_slopes(cand, both, second=True))
+    cand = cand.reshape(2, m)
+    pick = fc[1] > fc[0]  # NaN loses
+    x, fx, g1, g2 = (np.where(pick, t[1], t[0]) for t in (cand, fc, g1c, g2c))
+    excess = np.maximum(-(fx + np.log(f.s_y) + _LOG_SQRT_2PI), 0.0)
+    bound = f.s_y * np.sqrt(2.0 * (_LOG_DROP + excess))
     bound = np.where(np.isfinite(bound), bound, np.inf)
     lo, hi = np.maximum(f.d_lo, -bound), np.minimum(f.d_hi, bound)
+    # The signs of the slopes at both candidates narrow the bracket of the mode.
+    a = np.maximum(lo, np.where(g1c > 0.0, cand, -np.inf).max(axis=0))
+    b = np.minimum(hi, np.where(g1c < 0.0, cand, np.inf).min(axis=0))
+    ok = a <= b  # (only rounding could make them cross)
+    a, b = np.where(ok, a, lo), np.where(ok, b, hi)
 
-    # ---- Mode: golden-section search (log h is concave, hence unimodal).
-    a, b = lo, hi
-    x1, x2 = b - _GOLD * (b - a), a + _GOLD * (b - a)
-    f1, f2 = _log_integrand_1d(x1, f), _log_integrand_1d(x2, f)
-    for _ in range(_GOLDEN_ITERS):
-        right = f1 < f2  # the mode is in [x1, b]
-        a, b = np.where(right, x1, a), np.where(right, b, x2)
-        nx1 = np.where(right, x2, b - _GOLD * (b - a))
-        nx2 = np.where(right, a + _GOLD * (b - a), x1)
-        fe = _log_integrand_1d(np.where(right, nx2, nx1), f)
-        f1, f2 = np.where(right, f2, fe), np.where(right, fe, f1)
-        x1, x2 = nx1, nx2
-    mode = np.where(f1 >= f2, x1, x2)
-    l_max = np.maximum(f1, f2)
-    if np.any(np.isnan(l_max)):
+    # ---- Mode: the start is judged; the few entries not yet at the mode take Newton
+    # steps on the slope (log h is concave, hence unimodal), safeguarded by that
+    # bracket, on their own.
+    state, done = _newton(f, 0, (a, b, x, fx, g1, g2, x, fx, g2))
+    late = np.flatnonzero(~done)
+    if late.size:
+        steps, _ = _newton(f.take(late), _NEWTON_ITERS, tuple(s[late] for s in state))
+        for s, t in zip(state, steps, strict=True):
+            s[late] = t
+    mode, l_max, curv = state[6:9]
+    if np.isnan(l_max).any():
         raise FloatingPointError("p_disc: integrand is NaN at its mode (internal error)")
     dead = ~np.isfinite(l_max)  # underflowed everywhere: P = 0
 
-    # ---- Clip points where log h = l_max - drop, both sides in one bisection.
-    both = f.take(np.concatenate([np.arange(m), np.arange(m)]))
-    target = np.concatenate([l_max, l_max]) - _LOG_DROP
-    ends = np.concatenate([lo, hi])
-    keep_end = _log_integrand_1d(ends, both) >= target
-    below, above = ends, np.concatenate([mode, mode])
-    for _ in range(_CLIP_ITERS):
-        mid = 0.5 * (below + above)
-        up = _log_integrand_1d(mid, both) >= target
-        below, above = np.where(up, below, mid), np.where(up, mid, above)
-    clip = np.where(keep_end, ends, below)
+    # ---- Clip points where log h = l_max - drop, both sides in one pass: a first
+    # guess from the curvature at the mode, then tangents from outside.
+    reach = np.sqrt(2.0 * _LOG_DROP / -curv)
+    reach = np.where(reach > 0.0, reach, np.inf)  # NaN (no curvature) too
+    clip = _clip(
+        both,
+        np.concatenate([mode, mode]),
+        np.concatenate([l_max, l_max]) - _LOG_DROP,
+        np.concatenate([lo, hi]),
+        np.concatenate([-reach, reach]),
+    )
     d_a, d_b = clip[:m], clip[m:]
 
     # ---- Variable: d for intervals well inside the chord (exact offsets from the
@@ -591,38 +793,124 @@ def _integrate(f: _Frame) -> FloatArray:
     lo_v = np.where(interior, d_a, psi_b)
     mid_v = np.where(interior, mode, psi_m)
     hi_v = np.where(interior, d_b, psi_a)
+    # Interior entries first: the nodes of the others are then a slice (see _nodes).
+    order = np.argsort(~interior, kind="stable")
+    f = f.take(order)
+    interior, dead = interior[order], dead[order]
+    l_max, lo_v, mid_v, hi_v = l_max[order], lo_v[order], mid_v[order], hi_v[order]
 
-    # ---- Composite Gauss-Legendre, panels doubled until two estimates agree.
+    # ---- Gauss-Kronrod, panels doubled until the Kronrod and Gauss estimates agree.
     # Noise floor: log h carries an absolute rounding error ~eps * |log h|, so in a
     # far tail two estimates cannot agree better than that.
-    tol = _CONVERGED_RTOL + 4.0 * _EPS * (np.abs(l_max) + _LOG_DROP)
+    noise = 4.0 * _EPS * (np.abs(l_max) + _LOG_DROP)
+    tol = _CONVERGED_RTOL + noise
     integral = np.full(m, np.nan)
     integral[dead] = 0.0
     todo = np.flatnonzero(~dead)
-    if todo.size == 0:  # everything underflowed: no quadrature left to do
-        return np.full(m, -np.inf)
-    prev = _gl(f.take(todo), interior[todo], l_max[todo], lo_v[todo], mid_v[todo], hi_v[todo], 2)
-    for panels in _PANELS[1:]:
+    for panels in _PANELS:
         if todo.size == 0:
             break
-        cur = _gl(
-            f.take(todo), interior[todo], l_max[todo], lo_v[todo], mid_v[todo], hi_v[todo], panels
+        sub = f if todo.size == m else f.take(todo)
+        est, err = _gk(
+            sub, interior[todo], l_max[todo], lo_v[todo], mid_v[todo], hi_v[todo], panels
         )
-        done = np.abs(cur - prev) <= tol[todo] * cur
-        integral[todo[done]] = cur[done]
-        todo, prev = todo[~done], cur[~done]
+        done = err <= tol[todo] * est
+        integral[todo[done]] = est[done]
+        todo = todo[~done]
     for j in todo:  # rare: adaptive quadrature, one entry at a time
         integral[j] = _quad_one(
-            f.take(np.array([j])), bool(interior[j]), lo_v[j], mid_v[j], hi_v[j], l_max[j], tol[j]
+            f.take(np.array([j])),
+            bool(interior[j]),
+            lo_v[j],
+            mid_v[j],
+            hi_v[j],
+            l_max[j],
+            max(_QUAD_EPSREL, noise[j]),
         )
-    with np.errstate(divide="ignore"):
-        result = np.where(dead, -np.inf, l_max + np.log(integral))
-    if np.any(np.isnan(result)):
+    result = np.empty(m)
+    result[order] = np.where(dead, -np.inf, l_max + np.log(integral))
+    if np.isnan(result).any():
         raise FloatingPointError("p_disc: quadrature produced NaN (internal error)")
     return result
 
 
-def _gl(
+def _nearest_on_circle(f: _Frame) -> FloatArray:
+    """Offset ``d`` of the point of the circle ``|r| = R`` nearest the mean in the metric
+    ``x^2 / sigma^2 + y^2 / s_y^2`` (a few Newton steps in its angle from the radial one).
+
+    For a mean well outside the disc the mass of the integrand sits near it. Only a
+    starting guess: the search compares it with the other and keeps the higher.
+    """
+    wx, wy = 1.0 / f.sigma**2, 1.0 / f.s_y**2
+    # Half the derivatives of (R cos t - m_x)^2 wx + (R sin t - m_y)^2 wy, over R.
+    c1, c2, c3 = f.radius * (wy - wx), f.m_x * wx, f.m_y * wy
+    theta = np.arctan2(f.m_y, f.m_x)
+    for _ in range(3):
+        cos, sin = np.cos(theta), np.sin(theta)
+        grad = sin * (c1 * cos + c2) - c3 * cos
+        hess = c1 * (cos * cos - sin * sin) + c2 * cos + c3 * sin
+        theta -= np.where(hess > 0.0, grad / hess, 0.0)
+    return f.radius * np.sin(theta) - f.m_y
+
+
+def _newton(
+    f: _Frame, iters: int, start: tuple[FloatArray, ...]
+) -> tuple[tuple[FloatArray, ...], BoolArray]:
+    """``iters`` safeguarded Newton steps towards the mode of log h, all entries at once.
+
+    ``start`` is ``(a, b, x, log h(x), slope(x), curvature(x), best, log h(best),
+    curvature(best))``: the mode is in ``[a, b]``, ``best`` is the highest point seen.
+    A step that leaves the bracket or meets a non-negative curvature (only from
+    rounding) is replaced by bisection. Returns that state after the steps, and
+    whether ``best`` has converged (a Newton step from it below _MODE_TOL peak widths).
+    """
+    a, b, x, fx, g1, g2, best, l_best, c_best = start
+    done = np.zeros(x.shape, dtype=bool)
+    for it in range(iters + 1):
+        step = -g1 / g2
+        small = np.abs(step) * np.sqrt(-g2) <= _MODE_TOL  # False for NaN
+        better = fx > l_best
+        best, l_best, c_best = (
+            np.where(better, u, v) for u, v in ((x, best), (fx, l_best), (g2, c_best))
+        )
+        done |= (g2 < 0.0) & small & (fx >= l_best)
+        if it == iters or done.all():
+            break
+        # The slope's sign tells on which side of x the mode lies.
+        a, b = np.where(g1 > 0.0, x, a), np.where(g1 < 0.0, x, b)
+        xn = x + step
+        x = np.where((g2 < 0.0) & (xn > a) & (xn < b), xn, 0.5 * (a + b))
+        fx, g1, g2 = _log_integrand_slopes(x, f, second=True)
+    return (a, b, x, fx, g1, g2, best, l_best, c_best), done
+
+
+def _clip(
+    f: _Frame, mode: FloatArray, target: FloatArray, end: FloatArray, reach: FloatArray
+) -> FloatArray:
+    """Points between ``mode`` and ``end`` beyond which log h < ``target`` (or ``end``).
+
+    Never inside the true point: a tangent of the concave log h lies above it, so
+    where a tangent meets ``target``, log h is at most ``target``. The first guess is
+    ``reach`` from the mode; then Newton steps from outside, or bisection between the
+    innermost points known outside and inside when the tangent is of no use (beyond
+    the support, or an infinite slope at an end of the chord).
+    """
+    toward = np.sign(end - mode)
+    out, inn = end, mode  # known outside (or the end), known inside
+    x = np.where(np.abs(reach) < np.abs(end - mode), mode + reach, 0.5 * (mode + end))
+    for _ in range(_CLIP_STEPS):
+        fx, g1, _ = _log_integrand_slopes(x, f, second=False)
+        below = fx < target
+        out, inn = np.where(below, x, out), np.where(below, inn, x)
+        t = x + (target - fx) / g1
+        # usable: downhill away from the mode and strictly between inn and out
+        ok = (g1 * toward < 0.0) & ((t - inn) * toward > 0.0) & ((out - t) * toward > 0.0)
+        out = np.where(ok, t, out)
+        x = np.where(ok, t, 0.5 * (inn + out))
+    return out
+
+
+def _gk(
     f: _Frame,
     interior: BoolArray,
     l_max: FloatArray,
@@ -630,20 +918,33 @@ def _gl(
     mid: FloatArray,
     hi: FloatArray,
     panels: int,
-) -> FloatArray:
-    """Gauss-Legendre of exp(log h - l_max), ``panels / 2`` equal panels each side of mid."""
-    half = panels // 2
-    frac = np.arange(half + 1) / half
-    left = lo[:, None] + (mid - lo)[:, None] * frac
-    right = mid[:, None] + (hi - mid)[:, None] * frac
-    edges = np.concatenate([left, right[:, 1:]], axis=1)  # (M, panels + 1)
-    p_lo, p_hi = edges[:, :-1, None], edges[:, 1:, None]
-    scale = 0.5 * (p_hi - p_lo)
-    v = (0.5 * (p_lo + p_hi) + scale * _GL_X).reshape(lo.shape[0], -1)
-    w = (scale * _GL_W).reshape(lo.shape[0], -1)
-    d, jac, chord = _nodes(f, interior, v)
-    vals = np.exp(_log_integrand(d, f, chord) - l_max[:, None]) * jac
-    return np.sum(np.where(w != 0.0, vals * w, 0.0), axis=1)
+) -> tuple[FloatArray, FloatArray]:
+    """Kronrod estimate of the integral of exp(log h - l_max), and |Kronrod - Gauss|.
+
+    ``panels`` equal panels each side of ``mid``; the error is summed over panels.
+    Rows go in blocks of about _BLOCK_NODES nodes: the temporaries then stay in cache,
+    which more than halves the time per node against one pass over every row.
+    """
+    m = lo.shape[0]
+    est, err = np.empty(m), np.empty(m)
+    step = max(1, _BLOCK_NODES // (2 * panels * _GK_X.size))
+    frac = (np.arange(panels + 1) / panels)[:, None]
+    for start in range(0, m, step):
+        rows = slice(start, start + step)
+        sub = f if step >= m else f.take(np.arange(start, min(start + step, m)))
+        a, c, b = lo[rows], mid[rows], hi[rows]
+        edges = np.concatenate([a + (c - a) * frac, (c + (b - c) * frac)[1:]])  # (2p + 1, M)
+        scale = 0.5 * (edges[1:] - edges[:-1])  # (2p, M)
+        centre = 0.5 * (edges[1:] + edges[:-1])
+        v = centre[:, None] + scale[:, None] * _GK_X[:, None]  # (2p, K, M)
+        d, chord, jac = _nodes(sub, interior[rows], v.reshape(-1, v.shape[-1]))
+        vals = _exp_floored(_log_integrand(d, sub, chord) - l_max[rows])
+        vals[:, vals.shape[1] - jac.shape[1] :] *= jac
+        vals = vals.reshape(v.shape)
+        sums = _GK_W.T @ vals  # (2p, 2, M)
+        sums = np.where(scale[:, None] != 0.0, sums * scale[:, None], 0.0)  # empty: 0, not NaN
+        est[rows], err[rows] = sums[:, 0].sum(axis=0), np.abs(sums[:, 1]).sum(axis=0)
+    return est, err
 
 
 def _quad_one(
@@ -654,17 +955,16 @@ def _quad_one(
     inner = np.array([interior])
 
     def integrand(x: float) -> float:
-        d, jac, chord = _nodes(f, inner, np.array([[x]]))
-        return float(np.exp(_log_integrand(d, f, chord) - lmax[:, None])[0, 0] * jac[0, 0])
+        d, chord, jac = _nodes(f, inner, np.array([[x]]))
+        value = float(np.exp(_log_integrand(d, f, chord) - lmax)[0, 0])
+        return value if interior else value * float(jac[0, 0])
 
     total, error = 0.0, 0.0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", integrate.IntegrationWarning)
         for p, q in ((lo, mid), (mid, hi)):
             if q > p:
-                val, err = integrate.quad(
-                    integrand, p, q, epsabs=0.0, epsrel=max(_QUAD_EPSREL, 0.1 * rtol), limit=500
-                )[:2]
+                val, err = integrate.quad(integrand, p, q, epsabs=0.0, epsrel=rtol, limit=500)[:2]
                 total, error = total + val, error + err
     if not error <= max(1e-9, rtol) * total:  # never seen in testing; say so if it happens
         warnings.warn(
