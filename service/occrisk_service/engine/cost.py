@@ -22,9 +22,9 @@ Terms, for T controls, N Monte Carlo samples, n state components:
   integrated (1 for a disc; the polygon's edges, plus 64 per rounded corner); twice
   over (hulls and largest convex parts) with a non-convex shape;
 - ``grid_cell_tests``: sum over grids of K (T+1) (4096 + N) e, with K the candidate
-  cells per pose and e = max(1, polygon edges / 4) + (P - 1), the edges summed over
-  the P convex parts of the footprint (P = 1 if convex): footprint-cell overlap tests
-  of the analytic rule and of the Monte Carlo;
+  cells per pose and e = 1 + the edges of the footprint's convex parts (0 for a
+  circle; measured: a turning pentagon costs about 5x a circle per cell):
+  footprint-cell overlap tests of the analytic rule and of the Monte Carlo;
 - ``response_numbers``: numbers in the response (serialisation and its memory).
 """
 
@@ -88,9 +88,9 @@ def _pair_tests(robot: Shape, obstacle: Shape) -> tuple[float, float]:
 
 
 def _cell_edges(shape: Shape) -> int:
-    """Relative work of one footprint-cell test: e = max(1, edges / 4) + parts - 1."""
-    parts = shape.convex_parts
-    return max(1, sum(p.vertex_count for p in parts) // 4) + len(parts) - 1
+    """Relative work of one footprint-cell test: 1 for a circle, else 1 + the edges of
+    the convex parts (each edge is one more separating-axis test of every cell)."""
+    return 1 + sum(p.vertex_count for p in shape.convex_parts)
 
 
 def _candidates(grid: grid_mod.OccupancyGrid, shape: Shape) -> float:
