@@ -25,7 +25,9 @@ Terms, for T controls, N Monte Carlo samples, n state components:
   cells per pose and e = 1 + the edges of the footprint's convex parts (0 for a
   circle; measured: a turning pentagon costs about 5x a circle per cell):
   footprint-cell overlap tests of the analytic rule and of the Monte Carlo;
-- ``response_numbers``: numbers in the response (serialisation and its memory).
+- ``response_numbers``: numbers in the response (serialisation and its memory);
+- ``belief_states``: T+1 per candidate, the per-state work whatever the request holds
+  (propagation, per-state series, per-step Monte Carlo overheads).
 """
 
 from __future__ import annotations
@@ -37,15 +39,17 @@ from . import grid as grid_mod
 from .geometry import part_plan
 from .shapes import Circle, Shape
 
-#: Seconds per unit of each term (median of ``bench/cost_model.py`` on the reference
-#: machine, rounded up).
+#: Seconds per unit of each term, from ``bench/cost_model.py`` on the reference machine
+#: (CPU time; between the median and the largest measured case, so that the estimate
+#: of the benchmark scenarios is 1x-2.5x the measured time).
 SECONDS_PER_UNIT: dict[str, float] = {
-    "sample_states": 12e-9,
-    "collision_tests": 4e-9,
+    "sample_states": 150e-9,  # measured 38-131 ns (per-step overheads included)
+    "collision_tests": 12e-9,  # measured median 5.4 ns, max 15 ns
     "fcl_queries": 15e-6,
-    "analytic_evaluations": 2e-6,
-    "grid_cell_tests": 3e-9,
-    "response_numbers": 150e-9,
+    "analytic_evaluations": 4e-6,  # measured median 1.7 us
+    "grid_cell_tests": 10e-9,  # measured median 4 ns, max 19 ns
+    "response_numbers": 500e-9,  # measured 344-461 ns (validation and JSON)
+    "belief_states": 75e-6,  # per state and candidate: propagation, series, bookkeeping
 }
 UNITS: dict[str, str] = {
     "sample_states": "sampled state numbers",
@@ -54,6 +58,7 @@ UNITS: dict[str, str] = {
     "analytic_evaluations": "region-edge integrals",
     "grid_cell_tests": "footprint-cell tests",
     "response_numbers": "numbers in the response",
+    "belief_states": "states of the candidates",
 }
 #: Disc sides of the polygons that bracket a rounded corner (region.p_rounded_polygon_bounds).
 _ROUNDED_SIDES = 64
@@ -176,5 +181,6 @@ def work_estimate(
             * (grid_mod.GAUSSIAN_DEFAULT_POINTS + samples)
             * per_cell,
             "response_numbers": float(response),
+            "belief_states": float(states),
         }
     )
