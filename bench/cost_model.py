@@ -352,8 +352,10 @@ def collision_case(name: str, robot: dict, obstacles: list[dict], samples: int =
 
 
 def fcl_case(name: str, robot: dict, obstacles: list[dict], samples: int = 2_000) -> Case:
-    """Non-convex pairs whose part pairs exceed the per-pose budget: FCL decides the rest
-    (the collision_tests of the hulls and parts are taken off as a known term)."""
+    """Non-convex pairs whose part pairs exceed the per-pose budget, so FCL decides the
+    rest; the term time also holds the hull and part tests (collision_tests, which for
+    non-convex shapes assume hulls meeting at 1/4 of the poses and cannot be taken off),
+    so its seconds per FCL query are an upper bound."""
     base = collision_case(name, robot, obstacles, samples)
     return Case("fcl_queries", name, base.request, base.references)
 
@@ -507,14 +509,19 @@ def round_up(x: float) -> float:
     return math.ceil(x / scale) * scale
 
 
-def recommend(results: Sequence[Measured]) -> dict[str, float]:
+def recommend(results: Sequence[Measured], http_fit: Fit) -> dict[str, float]:
     """Per term :data:`MARGIN` x the largest measured seconds per unit (rounded up);
-    terms without a case keep their constant."""
+    terms without a case keep their constant. With a ``belief_states`` term in the
+    model, it and ``response_numbers`` come from the response fit over HTTP (which
+    separates the two), else response_numbers carries the per-state work too."""
     out = dict(SECONDS_PER_UNIT)
     for term in SECONDS_PER_UNIT:
         per_unit = [m.per_unit for m in results if m.case.term == term]
         if per_unit:
             out[term] = round_up(MARGIN * max(per_unit))
+    if "belief_states" in SECONDS_PER_UNIT:
+        out["response_numbers"] = round_up(MARGIN * http_fit.a)
+        out["belief_states"] = round_up(MARGIN * http_fit.b)
     return out
 
 
@@ -552,8 +559,11 @@ class Proposal:
     - ``analytic_evaluations``: a disc (circle robot and circle obstacle) counts
       ``disc_units`` instead of 1, and a turning polygon robot against a circle, whose
       bounds are two discs, 2 ``disc_units`` instead of 2 (k_r + 64);
-    - ``belief_states``: a new term, T+1 per candidate (the analytic propagation and
-      the per-state part of the response).
+    - ``grid_cell_tests``: e = 1 + edges / 4 for a polygon footprint instead of
+      1 + edges (measured on all-unknown grids: a pentagon's or octagon's cell test
+      costs 2-3x a circle's, not 6x or 9x);
+    - ``belief_states``: T+1 per candidate (the analytic propagation and the per-state
+      part of the response; in engine/cost.py since a0f8f16).
     """
 
     constants: dict[str, float]
@@ -576,6 +586,7 @@ class Proposal:
             shape = robot["shape"]
             turning = robot["motion"]["model"] in ("unicycle", "bicycle")
             terms["belief_states"] += states
+            terms["grid_cell_tests"] *= grid_scale(shape)
             terms["collision_tests"] += samples * states * len(obstacles) * PAIR_OVERHEAD
             for o in obstacles:
                 if o["shape"]["type"] != "circle":
@@ -592,6 +603,12 @@ class Proposal:
             units * self.constants.get(term, 0.0)
             for term, units in self.terms(work, req, batch, **kw).items()
         )
+
+
+def grid_scale(shape: dict[str, Any]) -> float:
+    """Proposed / current grid cell-test weight e of a footprint."""
+    k = vertex_count(shape)
+    return (1 + k / 4) / (1 + k)
 
 
 def is_disc_case(m: Measured) -> bool:
@@ -622,9 +639,15 @@ def propose(results: Sequence[Measured], http_fit: Fit, recommended: dict[str, f
         )
         for m in collision
     )
+    per_cell = max(
+        m.term_seconds / (m.term_units * grid_scale(m.case.request["robot"]["shape"]))
+        for m in results
+        if m.case.term == "grid_cell_tests"
+    )
     constants = {
         **recommended,
         "collision_tests": round_up(MARGIN * per_pair_unit),
+        "grid_cell_tests": round_up(MARGIN * per_cell),
         "analytic_evaluations": edge,
         "response_numbers": round_up(MARGIN * http_fit.a),
         "belief_states": round_up(MARGIN * http_fit.b),
@@ -912,17 +935,12 @@ def main(argv: Sequence[str] | None = None) -> None:
         timer = Timer(server)
         http_fit, local_fit = response_fits(response_cases(), timer)
         known = {"response_numbers": local_fit.a}
-        every = cases()
-        # FCL cases last: their collision_tests are taken off at the measured median.
-        for case in sorted(every, key=lambda c: c.term == "fcl_queries"):
-            if case.term == "fcl_queries" and "collision_tests" not in known:
-                collision = [m.per_unit for m in results if m.case.term == "collision_tests"]
-                known["collision_tests"] = statistics.median(collision)
+        for case in cases():
             try:
                 results.append(measure(case, timer, known))
             except OccriskError as exc:
                 skipped.append(f"{case.term}, {case.name}: the service refuses it ({exc})")
-    recommended = recommend(results)
+    recommended = recommend(results, http_fit)
     proposal = propose(results, http_fit, recommended)
     print("### Cases\n")
     print_cases(results, recommended, proposal)
@@ -944,16 +962,16 @@ def main(argv: Sequence[str] | None = None) -> None:
         )
     print(
         f"- the non-response cases have {local_fit.a:.3g} s per response number they add "
-        "taken off their term time (the in-process response fit); the FCL cases their "
-        "collision_tests at the median measured above\n"
+        "taken off their term time (the in-process response fit); an FCL case's term "
+        "time includes its hull and part tests (an upper bound per query)\n"
     )
     print(f"Recommended constants for the current formulas ({MARGIN:g} x the max):\n")
     print_constants(recommended)
     print(
         "Proposed refinement (see Proposal): collision_tests + "
         f"{PAIR_OVERHEAD} units per pair; a disc counts {proposal.disc_units} "
-        "analytic units (a turning polygon robot vs a circle: two discs); a new term "
-        "belief_states = T+1 per candidate; constants:\n"
+        "analytic units (a turning polygon robot vs a circle: two discs); grid e = 1 + "
+        "edges / 4; belief_states = T+1 per candidate; constants:\n"
     )
     print_constants(proposal.constants)
     print("### The benchmark scenarios (in-process CPU time; estimate / measured)\n")

@@ -662,20 +662,18 @@ def single_rows(server: Server, s4_ref: str) -> list[Comparison]:
     """S1 against the bare-numpy floor and the naive FCL loop; S2 against the floor;
     S4 (by world ref) against S1: timed in alternation."""
     s1 = load("S1")
-    n = s1["monte_carlo"]["samples"]
+    n, sub = s1["monte_carlo"]["samples"], 1_000
     t = interleaved_medians(
         {
             "S1": poster(server, "/v1/risk", s1),
             "floor": lambda: numpy_floor(s1, n, np.random.default_rng(0)),
+            "naive": lambda: fcl_naive(s1, sub, np.random.default_rng(0)),
             "S2": poster(server, "/v1/risk", load("S2")),
             "S4": poster(server, "/v1/risk", with_world_ref(s1, s4_ref)),
         },
         rounds=15,
     )
-    sub = 1_000
-    naive = (n / sub) * median_seconds(
-        lambda: fcl_naive(s1, sub, np.random.default_rng(0)), repeat=3, warmup=0
-    )
+    naive = (n / sub) * t["naive"]
     return [
         Comparison(
             "S1 POST /v1/risk vs numpy floor",
