@@ -11,7 +11,7 @@ PORT ?= 8000
 $(STAMP): pyproject.toml client/pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ./client -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -e './client[ros,plot]' -e '.[dev]'
 	touch $(STAMP)
 
 run: $(STAMP)

@@ -6,13 +6,21 @@
     Send a scenario (a ``/v1/risk`` request body) to a running service, or compute
     it in process with ``--local``, and print the peak per-step and the trajectory
     collision probabilities with a verdict against ``--threshold``.
+``occrisk plot scenario.json -o risk.png``
+    The same evaluation drawn (:func:`occrisk.plot.plot_risk`) into a PNG, SVG or
+    PDF file, by the suffix; needs matplotlib (``pip install "occrisk[plot]"``).
 
-Exit status: 0 safe, 1 unsafe, 2 bad input, usage or connection error (the
-reason, with the offending field's ``loc`` for invalid scenarios, on stderr).
+Exit status (:data:`SAFE` ... :data:`UNREACHABLE`): 0 safe (``plot``: written), 1
+unsafe, 2 bad input or usage (the reason, with the offending field's ``loc`` for
+invalid scenarios, on stderr), 3 the service could not be reached or did not answer
+in time (connection refused or broken, DNS, a timeout). With ``--json`` an error is
+one JSON object on standard output instead (:func:`error_object`). The response's
+``warnings`` are printed to stderr as ``warning: <code>: <msg> (at <loc>)``.
 
 The service is imported only by ``serve`` and ``--local``, through
 :func:`importlib.import_module`: a client-only install (``pip install ./client``)
-has neither it nor FastAPI, and those two commands then exit 2 saying so.
+has neither it nor FastAPI, and those two commands then exit 2 saying so; matplotlib
+likewise only by ``plot``.
 """
 
 from __future__ import annotations
@@ -27,7 +35,7 @@ import time
 from collections.abc import Awaitable, Callable, Sequence
 from pathlib import Path
 from types import ModuleType
-from typing import Any, TextIO, TypeVar
+from typing import Any, NoReturn, TextIO, TypeVar
 
 import httpx
 import numpy as np
@@ -35,7 +43,7 @@ import numpy as np
 from . import __version__
 from ._base import DEFAULT_URL, URL_ENV, Retry, resolve_base_url
 from .client import AsyncRiskClient
-from .errors import OccriskConnectionError, OccriskError
+from .errors import OccriskError, StatusError, TransportError, format_loc
 from .local import SERVICE_MODULE, LocalRiskClient
 from .results import CollisionSeries, RiskResult
 
@@ -48,13 +56,55 @@ T = TypeVar("T")
 GRACEFUL_SHUTDOWN_S = 35
 #: The service's application factory, as uvicorn's import string.
 APP_FACTORY = "occrisk_service.api.app:create_app"
-#: Exit statuses.
-SAFE, UNSAFE, ERROR = 0, 1, 2
+#: Exit statuses: safe (``plot``: the file was written), unsafe, bad input or usage,
+#: and the service unreachable (no answer: connection failed or broke, or timed out).
+SAFE, UNSAFE, ERROR, UNREACHABLE = 0, 1, 2, 3
+EXIT_STATUSES = (
+    "Exit status: 0 safe, 1 unsafe, 2 bad input or usage error, "
+    "3 service unreachable (connection failed or timed out)."
+)
+PLOT_EXIT_STATUSES = (
+    "Exit status: 0 written, 2 bad input or usage error (also: matplotlib missing), "
+    "3 service unreachable (connection failed or timed out)."
+)
+#: Sampled trajectories ``plot`` asks for and draws unless --samples says otherwise.
+#: The verdict's threshold when neither --threshold nor the scenario gives one.
+DEFAULT_THRESHOLD = 0.01
+PLOT_SAMPLES = 30
+#: File suffixes ``plot`` writes (matplotlib picks the format by the suffix).
+PLOT_FORMATS = (".png", ".svg", ".pdf")
 SPINNER = "|/-\\"
 
 
 class UsageError(Exception):
-    """Bad input or usage: printed on stderr, exit status 2."""
+    """Bad input or usage: printed on stderr, exit status 2.
+
+    Parameters
+    ----------
+    message : str
+    loc : sequence of str or int
+        The argument or field it is about, e.g. ``["--samples"]``; empty if none.
+    """
+
+    def __init__(self, message: str, loc: Sequence[str | int] = ()) -> None:
+        super().__init__(message)
+        self.loc = list(loc)
+
+
+class _ArgumentError(Exception):
+    """argparse refused the command line (raised instead of exiting; see :func:`main`)."""
+
+    def __init__(self, parser: argparse.ArgumentParser, message: str) -> None:
+        super().__init__(message)
+        self.parser = parser
+        self.message = message
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors :func:`main` reports, as text or as JSON."""
+
+    def error(self, message: str) -> NoReturn:
+        raise _ArgumentError(self, message)
 
 
 # ----------------------------------------------------------------------------- parsing
@@ -90,12 +140,52 @@ def _seconds(text: str) -> float:
     return value
 
 
+def _add_evaluation_options(command: argparse.ArgumentParser) -> None:
+    """The options ``assess`` and ``plot`` share: the scenario, where it is computed,
+    the threshold, the seed and the connection's timeout and retries."""
+    command.add_argument("scenario", help="scenario JSON file ('-' reads standard input)")
+    where = command.add_mutually_exclusive_group()
+    where.add_argument(
+        "--url", help=f"service URL (default: ${URL_ENV}, else {DEFAULT_URL})", default=None
+    )
+    where.add_argument(
+        "--local", action="store_true", help="compute in this process, without a server"
+    )
+    command.add_argument(
+        "--threshold",
+        type=_probability,
+        default=None,
+        metavar="P",
+        help=(
+            "largest acceptable trajectory collision probability (default: the scenario's "
+            f"threshold, else {DEFAULT_THRESHOLD})"
+        ),
+    )
+    command.add_argument(
+        "--seed", type=_natural, metavar="S", help="Monte Carlo seed, replacing the scenario's"
+    )
+    command.add_argument(
+        "--timeout",
+        type=_seconds,
+        default=60.0,
+        metavar="SECONDS",
+        help="seconds to wait for the service (default: %(default)g; at most 5 to connect)",
+    )
+    command.add_argument(
+        "--retries",
+        type=_natural,
+        default=2,
+        metavar="N",
+        help="retries of connection failures and 503 (default: %(default)s)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``occrisk``."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="occrisk",
         description="Collision risk of robot trajectories under uncertainty.",
-        epilog="Exit status: 0 safe, 1 unsafe, 2 bad input, usage or connection error.",
+        epilog=EXIT_STATUSES,
     )
     parser.add_argument("--version", action="version", version=f"occrisk {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -123,68 +213,137 @@ def build_parser() -> argparse.ArgumentParser:
         help="print the collision risk of a scenario",
         description="Send a scenario (a /v1/risk request body) to the service, or compute "
         "it in process with --local, and print the collision risk with a verdict.",
-        epilog="Exit status: 0 safe, 1 unsafe, 2 bad input, usage or connection error.",
+        epilog=EXIT_STATUSES,
     )
-    assess.add_argument("scenario", help="scenario JSON file ('-' reads standard input)")
-    where = assess.add_mutually_exclusive_group()
-    where.add_argument(
-        "--url", help=f"service URL (default: ${URL_ENV}, else {DEFAULT_URL})", default=None
-    )
-    where.add_argument(
-        "--local", action="store_true", help="compute in this process, without a server"
-    )
+    _add_evaluation_options(assess)
     assess.add_argument(
-        "--threshold",
-        type=_probability,
-        default=0.01,
-        metavar="P",
-        help="largest acceptable trajectory collision probability (default: %(default)s)",
+        "--json",
+        action="store_true",
+        help="print the response JSON instead (and an error as one JSON object)",
     )
-    assess.add_argument("--json", action="store_true", help="print the response JSON instead")
     assess.add_argument(
         "--samples",
         type=_natural,
         metavar="N",
         help="Monte Carlo samples, replacing the scenario's (0: analytic only)",
     )
-    assess.add_argument(
-        "--seed", type=_natural, metavar="S", help="Monte Carlo seed, replacing the scenario's"
-    )
-    assess.add_argument(
-        "--timeout",
-        type=_seconds,
-        default=60.0,
-        metavar="SECONDS",
-        help="seconds to wait for the service (default: %(default)g; at most 5 to connect)",
-    )
-    assess.add_argument(
-        "--retries",
-        type=_natural,
-        default=2,
-        metavar="N",
-        help="retries of connection failures and 503 (default: %(default)s)",
-    )
     assess.set_defaults(run=_assess)
+
+    plot = commands.add_parser(
+        "plot",
+        help="draw the scenario and its collision risk into an image",
+        description="Evaluate a scenario as `assess` does and draw it: the top view (grids, "
+        "obstacles with 2-sigma ellipses, the robot's mean path, footprints and 2-sigma "
+        "ellipses, sampled trajectories) and the per-state collision probabilities on a "
+        'log scale. Needs matplotlib: pip install "occrisk[plot]".',
+        epilog=PLOT_EXIT_STATUSES,
+    )
+    _add_evaluation_options(plot)
+    plot.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="FILE",
+        help="image to write: .png, .svg or .pdf (the format follows the suffix)",
+    )
+    plot.add_argument(
+        "--samples",
+        type=_natural,
+        metavar="K",
+        help="sampled trajectories to draw (monte_carlo.return_samples; default "
+        f"{PLOT_SAMPLES}, at most the scenario's Monte Carlo samples; 0: none)",
+    )
+    plot.set_defaults(run=_plot)
     return parser
 
 
+def _wants_json(argv: Sequence[str]) -> bool:
+    """Whether the command line asks for --json (argparse also takes an abbreviation)."""
+    return any(a.startswith("--js") and "--json".startswith(a) for a in argv)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``occrisk`` with ``argv`` (default: ``sys.argv[1:]``); return the exit status."""
-    args = build_parser().parse_args(argv)
+    """Run ``occrisk`` with ``argv`` (default: ``sys.argv[1:]``); return the exit status.
+
+    Usage errors of the command line exit with status 2 through :class:`SystemExit`,
+    as argparse does, except with ``--json``, where they are returned as the others.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    as_json = _wants_json(argv)
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except _ArgumentError as exc:
+        if not as_json:
+            exc.parser.print_usage(sys.stderr)
+            exc.parser.exit(ERROR, f"{exc.parser.prog}: error: {exc.message}\n")
+        return report_error(UsageError(exc.message, ["argv"]), as_json=True)
     try:
         status: int = args.run(args)
     except (UsageError, OccriskError) as exc:
-        print(f"occrisk: error: {exc}", file=sys.stderr)
-        if isinstance(exc, OccriskConnectionError):
-            print(
-                f"occrisk: --url (or ${URL_ENV}) sets the service; --local computes without one",
-                file=sys.stderr,
-            )
-        return ERROR
+        return report_error(exc, as_json=getattr(args, "json", False))
     except KeyboardInterrupt:
         print("occrisk: interrupted", file=sys.stderr)
         return 130
     return status
+
+
+def exit_status(exc: Exception) -> int:
+    """:data:`UNREACHABLE` when no answer came (connection or timeout), else :data:`ERROR`."""
+    return UNREACHABLE if isinstance(exc, TransportError) else ERROR
+
+
+def _hint(exc: Exception) -> str | None:
+    if isinstance(exc, TransportError):
+        return f"--url (or ${URL_ENV}) sets the service; --local computes without one"
+    return None
+
+
+def error_object(exc: UsageError | OccriskError) -> dict[str, Any]:
+    """The ``--json`` form of an error: one object, shaped like the service's error body.
+
+    Returns
+    -------
+    dict
+        ``error`` (the exception's class name, e.g. ``"InvalidRequestError"``,
+        ``"OccriskConnectionError"``, ``"UsageError"``), ``exit_status``,
+        ``status_code`` (the HTTP status, or None when there was no answer),
+        ``message`` (what the text form prints), ``detail`` (a list of ``loc``,
+        ``msg``, ``type``: the service's for an HTTP error, else one item), and
+        ``hint`` (or None).
+    """
+    if isinstance(exc, StatusError) and exc.detail:
+        detail = [item.model_dump() for item in exc.detail]
+    else:
+        loc = exc.loc if isinstance(exc, UsageError) else []
+        detail = [{"loc": loc, "msg": str(exc), "type": type(exc).__name__}]
+    return {
+        "error": type(exc).__name__,
+        "exit_status": exit_status(exc),
+        "status_code": exc.status_code if isinstance(exc, StatusError) else None,
+        "message": str(exc),
+        "detail": detail,
+        "hint": _hint(exc),
+    }
+
+
+def report_error(exc: UsageError | OccriskError, *, as_json: bool) -> int:
+    """Print ``exc`` (as JSON on stdout with ``as_json``, else on stderr); its exit status."""
+    if as_json:
+        print(json.dumps(error_object(exc), indent=2))
+        return exit_status(exc)
+    print(f"occrisk: error: {exc}", file=sys.stderr)
+    hint = _hint(exc)
+    if hint:
+        print(f"occrisk: {hint}", file=sys.stderr)
+    return exit_status(exc)
+
+
+def print_warnings(result: RiskResult, stream: TextIO) -> None:
+    """The response's warnings, one line each: ``warning: <code>: <msg> (at <loc>)``."""
+    for warning in result.warnings:
+        at = f" (at {format_loc(warning.loc)})" if warning.loc else ""
+        print(f"warning: {warning.code}: {warning.msg}{at}", file=stream)
 
 
 # -------------------------------------------------------------------------------- serve
@@ -205,9 +364,9 @@ def _import_service(module: str, command: str) -> ModuleType:
 
 def _serve(args: argparse.Namespace) -> int:
     if not 0 <= args.port <= 65535:
-        raise UsageError(f"--port must be in 0..65535, got {args.port}")
+        raise UsageError(f"--port must be in 0..65535, got {args.port}", ["--port"])
     if args.workers < 1:
-        raise UsageError(f"--workers must be >= 1, got {args.workers}")
+        raise UsageError(f"--workers must be >= 1, got {args.workers}", ["--workers"])
     _import_service(APP_FACTORY.split(":")[0], "serve")
     uvicorn = _import_service("uvicorn", "serve")
     try:
@@ -240,17 +399,21 @@ def load_scenario(path: str) -> dict[str, Any]:
     try:
         text = sys.stdin.read() if path == "-" else Path(path).read_text(encoding="utf-8")
     except OSError as exc:
-        raise UsageError(f"cannot read the scenario {name}: {exc.strerror or exc}") from exc
+        raise UsageError(
+            f"cannot read the scenario {name}: {exc.strerror or exc}", ["scenario"]
+        ) from exc
     try:
         scenario = json.loads(text)
     except json.JSONDecodeError as exc:
         raise UsageError(
-            f"{name} is not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
+            f"{name} is not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}",
+            ["scenario"],
         ) from exc
     if not isinstance(scenario, dict):
         raise UsageError(
             f"{name} must hold a JSON object (a /v1/risk request body), "
-            f"not a {type(scenario).__name__}"
+            f"not a {type(scenario).__name__}",
+            ["scenario"],
         )
     return scenario
 
@@ -259,14 +422,16 @@ def apply_overrides(scenario: dict[str, Any], samples: int | None, seed: int | N
     """Set ``monte_carlo.samples`` / ``.seed`` from the command line (samples 0: drop it)."""
     if samples == 0:
         if seed is not None:
-            raise UsageError("--seed needs Monte Carlo, but --samples is 0")
+            raise UsageError("--seed needs Monte Carlo, but --samples is 0", ["--seed"])
         scenario.pop("monte_carlo", None)
         return
     current = scenario.get("monte_carlo")
     if samples is None and seed is None:
         return
     if current is None and samples is None:
-        raise UsageError("--seed needs Monte Carlo: give --samples N or a monte_carlo block")
+        raise UsageError(
+            "--seed needs Monte Carlo: give --samples N or a monte_carlo block", ["--seed"]
+        )
     if current is not None and not isinstance(current, dict):
         return  # malformed: leave it to validation, which names the field
     updated = dict(current or {})
@@ -275,6 +440,18 @@ def apply_overrides(scenario: dict[str, Any], samples: int | None, seed: int | N
     if seed is not None:
         updated["seed"] = seed
     scenario["monte_carlo"] = updated
+
+
+def apply_threshold(scenario: dict[str, Any], given: float | None) -> float:
+    """The threshold of the verdict: ``--threshold``, else the scenario's ``threshold``,
+    else the default; the request carries it, so the service's warnings use it too."""
+    if given is not None:
+        scenario["threshold"] = given
+        return given
+    current = scenario.get("threshold", DEFAULT_THRESHOLD)
+    if isinstance(current, bool) or not isinstance(current, int | float):
+        return DEFAULT_THRESHOLD  # malformed: validation names the field
+    return float(current)
 
 
 async def with_progress(
@@ -322,7 +499,7 @@ async def _compute(scenario: dict[str, Any], args: argparse.Namespace, base_url:
     if isinstance(mc, dict) and "samples" in mc:
         label += f" ({mc['samples']} Monte Carlo samples)"
     if args.local:
-        _import_service(SERVICE_MODULE, "assess --local")  # a usage error, not a traceback
+        _import_service(SERVICE_MODULE, f"{args.command} --local")  # a usage error, not a traceback
         local = LocalRiskClient(progress=completed.append)
         work: Awaitable[RiskResult] = asyncio.to_thread(local.risk, scenario)
         return await with_progress(
@@ -337,20 +514,103 @@ async def _compute(scenario: dict[str, Any], args: argparse.Namespace, base_url:
         return await with_progress(client.risk(scenario), label, sys.stderr)
 
 
-def _assess(args: argparse.Namespace) -> int:
+def _service_url(args: argparse.Namespace) -> str:
+    """The service's URL from --url or the environment (checked before any work)."""
     try:
-        base_url = resolve_base_url(args.url)
+        return resolve_base_url(args.url)
     except ValueError as exc:
-        raise UsageError(str(exc)) from exc
+        raise UsageError(str(exc), ["--url"]) from exc
+
+
+def _evaluate(
+    args: argparse.Namespace, scenario: dict[str, Any], base_url: str
+) -> tuple[RiskResult, str]:
+    """Compute ``scenario`` where the options say; print its warnings to stderr.
+
+    Returns
+    -------
+    result : RiskResult
+    source : str
+        Where it was computed: the service URL, or "in process (--local)".
+    """
+    result = asyncio.run(_compute(scenario, args, base_url))
+    print_warnings(result, sys.stderr)
+    return result, "in process (--local)" if args.local else base_url
+
+
+def _assess(args: argparse.Namespace) -> int:
+    base_url = _service_url(args)
     scenario = load_scenario(args.scenario)
     apply_overrides(scenario, args.samples, args.seed)
-    result = asyncio.run(_compute(scenario, args, base_url))
+    args.threshold = apply_threshold(scenario, args.threshold)
+    result, source = _evaluate(args, scenario, base_url)
     if args.json:
         print(result.raw.model_dump_json(indent=2))
     else:
-        source = "in process (--local)" if args.local else base_url
         print(render(result, args.threshold, scenario=args.scenario, service=source))
     return SAFE if result.is_safe(args.threshold) else UNSAFE
+
+
+# --------------------------------------------------------------------------------- plot
+
+
+def ask_for_samples(scenario: dict[str, Any], count: int | None) -> None:
+    """Set ``monte_carlo.return_samples`` for ``plot``: ``count``, or by default
+    :data:`PLOT_SAMPLES` capped at the scenario's samples (a ``return_samples`` the
+    scenario gives is kept); nothing without Monte Carlo unless ``count`` asks."""
+    current = scenario.get("monte_carlo")
+    if current is None:
+        if count:
+            raise UsageError(
+                "--samples draws sampled trajectories, which need Monte Carlo: the scenario "
+                "has no monte_carlo block",
+                ["--samples"],
+            )
+        return
+    if not isinstance(current, dict):
+        return  # malformed: leave it to validation, which names the field
+    if count is None:
+        if "return_samples" in current:
+            return
+        total = current.get("samples")
+        count = min(PLOT_SAMPLES, total) if isinstance(total, int) and total > 0 else PLOT_SAMPLES
+    scenario["monte_carlo"] = {**current, "return_samples": count}
+
+
+def _import_plot() -> ModuleType:
+    """:mod:`occrisk.plot`, or a usage error naming the extra when matplotlib is missing."""
+    try:
+        return importlib.import_module("occrisk.plot")
+    except ImportError as exc:
+        raise UsageError(
+            "`occrisk plot` needs matplotlib, which is not installed here: "
+            f'pip install "occrisk[plot]" ({exc})'
+        ) from exc
+
+
+def _plot(args: argparse.Namespace) -> int:
+    output = Path(args.output)
+    if output.suffix.lower() not in PLOT_FORMATS:
+        raise UsageError(
+            f"--output must end in {', '.join(PLOT_FORMATS)} (the image format), "
+            f"got {output.name!r}",
+            ["--output"],
+        )
+    plot = _import_plot()  # before computing: a missing extra should not cost a run
+    base_url = _service_url(args)
+    scenario = load_scenario(args.scenario)
+    apply_overrides(scenario, None, args.seed)
+    ask_for_samples(scenario, args.samples)
+    args.threshold = apply_threshold(scenario, args.threshold)
+    result, source = _evaluate(args, scenario, base_url)
+    figure = plot.plot_risk(scenario, result, threshold=args.threshold)
+    try:
+        figure.savefig(output, dpi=150)
+    except OSError as exc:
+        raise UsageError(f"cannot write {output}: {exc.strerror or exc}", ["--output"]) from exc
+    verdict = "safe" if result.is_safe(args.threshold) else "unsafe"
+    print(f"wrote {output} ({verdict} at threshold {args.threshold:g}; computed {source})")
+    return SAFE
 
 
 # -------------------------------------------------------------------------------- table

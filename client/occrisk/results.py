@@ -34,6 +34,7 @@ __all__ = [
     "Peak",
     "PropagateResult",
     "RiskResult",
+    "SampledTrajectory",
     "TrajectoryCollision",
     "TrajectoryResult",
 ]
@@ -271,6 +272,15 @@ class TrajectoryResult:
 
 
 @dataclass(frozen=True, eq=False)
+class SampledTrajectory:
+    """One sampled trajectory: its true ``states`` (T+1, n) and where it first collided
+    (``state``, ``time``, ``object``), or None."""
+
+    states: FloatArray
+    first_collision: wire.FirstCollision | None
+
+
+@dataclass(frozen=True, eq=False)
 class PropagateResult:
     """Answer of ``propagate``: ``times`` (T+1,) in s, ``belief`` and ``measurements``.
 
@@ -290,6 +300,11 @@ class PropagateResult:
             tuple(Measurement.from_wire(m) for m in raw.measurements),
             raw,
         )
+
+    @property
+    def warnings(self) -> tuple[wire.ScenarioWarning, ...]:
+        """What looks wrong with the scenario (``code``, ``msg``, ``loc``); empty if nothing."""
+        return tuple(self.raw.warnings)
 
     def measurement(self, sensor: str, landmark: int = 0) -> Measurement:
         """The predicted measurement of ``landmark`` (index) by ``sensor``.
@@ -345,6 +360,17 @@ class RiskResult(PropagateResult):
             ),
             monte_carlo=raw.monte_carlo,
             raw=raw,
+        )
+
+    @property
+    def sampled_trajectories(self) -> tuple[SampledTrajectory, ...]:
+        """The first ``monte_carlo.return_samples`` sampled trajectories; empty if none
+        were asked for."""
+        mc = self.monte_carlo
+        if mc is None or mc.trajectories is None:
+            return ()
+        return tuple(
+            SampledTrajectory(_array(t.states), t.first_collision) for t in mc.trajectories
         )
 
     def obstacle(self, id: str) -> ObstacleResult:
@@ -458,6 +484,11 @@ class CandidateResult:
             raw.monte_carlo,
             raw,
         )
+
+    @property
+    def warnings(self) -> tuple[wire.ScenarioWarning, ...]:
+        """What looks wrong with this candidate's scenario; empty if nothing."""
+        return tuple(self.raw.warnings)
 
     def peak(self, id: str) -> Peak:
         """The peak of the obstacle or grid with this ``id`` (KeyError naming the ids)."""

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Sequence
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
 
 #: Largest magnitude accepted for any number (m, rad, s and their squares alike): far
 #: beyond any physical robot, and small enough that squares and sums stay finite.
@@ -138,7 +138,17 @@ class Robot(_Model):
     belief: GaussianBelief
     process_noise: Matrix | None = Field(
         default=None,
-        description="Q (n x n), added to the state every step (squared state units); default 0",
+        description=(
+            "Q (n x n) per step, added to the state every step (squared state units); "
+            "default 0. Changing dt does not rescale it: use process_noise_rate for that"
+        ),
+    )
+    process_noise_rate: Matrix | None = Field(
+        default=None,
+        description=(
+            "Q per second (n x n, squared state units per s): the per-step Q is this times "
+            "dt. Give at most one of process_noise and process_noise_rate"
+        ),
     )
     control_noise: Matrix | None = Field(
         default=None, description="M (m x m), added to the commanded control every step; default 0"
@@ -164,15 +174,26 @@ class Obstacle(_Model):
 
 class Grid(_Model):
     """Occupancy grid, row-major as ROS ``nav_msgs/OccupancyGrid``: index j*width + i is
-    the cell [ox + i h, ox + (i+1) h] x [oy + j h, oy + (j+1) h]. Give either
+    the cell [i h, (i+1) h] x [j h, (j+1) h] of the grid's frame, whose corner is at
+    ``origin`` and whose x axis is turned by ``yaw`` from the world's. Give either
     ``probabilities`` (in [0, 1]) or ROS ``occupancy`` (0..100 percent, -1 unknown,
-    which gets ``unknown_probability``)."""
+    which gets ``unknown_probability``). ``origin`` may also be ROS map_server's
+    ``[x, y, yaw]``."""
 
     id: str = Field(
         min_length=1,
         description="the grid's name in the response (its random stream is keyed by it)",
     )
-    origin: Point = Field(description="world position of the corner of cell (0, 0) (m)")
+    origin: Annotated[list[Finite], Field(min_length=2, max_length=3)] = Field(
+        description=(
+            "world position of the corner of cell (0, 0) (m), or ROS map_server's "
+            "[x, y, yaw] (m, m, rad)"
+        )
+    )
+    yaw: Finite = Field(
+        default=0.0,
+        description="rotation of the grid's axes from the world's about the origin (rad)",
+    )
     resolution: Positive = Field(description="cell side (m)")
     width: int = Field(gt=0, strict=True, description="columns (along x)")
     height: int = Field(gt=0, strict=True, description="rows (along y)")
@@ -187,6 +208,18 @@ class Grid(_Model):
     unknown_probability: Probability = Field(
         default=0.5, description="occupancy probability of unknown (-1) cells"
     )
+
+    @model_validator(mode="after")
+    def _ros_origin(self) -> Grid:
+        # [x, y, yaw] is stored as origin [x, y] and yaw, so both spellings of one grid
+        # are one grid (and one world ref).
+        if len(self.origin) == 3:
+            x, y, yaw = self.origin
+            if "yaw" in self.model_fields_set and self.yaw != yaw:
+                raise ValueError(f"origin's yaw {yaw} and yaw {self.yaw} differ: give the yaw once")
+            self.origin = [x, y]
+            self.yaw = yaw
+        return self
 
 
 class Sensor(_Model):
@@ -212,6 +245,15 @@ class MonteCarlo(_Model):
         lt=2**63,
         strict=True,
         description="seed of every random stream; absent: one is drawn and reported",
+    )
+    return_samples: int = Field(
+        default=0,
+        ge=0,
+        strict=True,
+        description=(
+            "return the first K sampled trajectories (states and first collision), for "
+            "plots; at most samples and the server's limit"
+        ),
     )
 
 
@@ -248,6 +290,19 @@ def world_ref(world: World) -> str:
     return "sha256:" + hashlib.sha256(canonical).hexdigest()
 
 
+Threshold = Annotated[float, Field(strict=True, gt=0, le=1, allow_inf_nan=False)]
+
+
+def _threshold_field() -> Any:
+    return Field(
+        default=0.01,
+        description=(
+            "the risk budget the plan is held against: a warning says when the Monte Carlo "
+            "cannot decide against it (no number depends on it)"
+        ),
+    )
+
+
 class PropagateRequest(_Model):
     robot: Robot
     controls: Matrix = Field(description="controls (T x m), one per step; states t = 0..T")
@@ -262,6 +317,7 @@ class RiskRequest(PropagateRequest):
     grids: list[Grid] = Field(default_factory=list)
     world: WorldSpec | None = None
     monte_carlo: MonteCarlo | None = None
+    threshold: Threshold = _threshold_field()
 
 
 class Candidate(_Model):
@@ -286,6 +342,7 @@ class BatchRequest(_Model):
     candidates: list[Candidate] = Field(min_length=1)
     sensors: list[Sensor] = Field(default_factory=list)
     monte_carlo: MonteCarlo | None = None
+    threshold: Threshold = _threshold_field()
     detail: Literal["full", "summary"] = Field(
         default="full",
         description=(
@@ -382,16 +439,43 @@ class TrajectoryRisk(_Model):
     p_collision: TrajectoryPCollision
 
 
+class FirstCollision(_Model):
+    """Where a sampled trajectory first collided: its state index, time (s) and the
+    object's id (the first obstacle, else grid, in request order at that state)."""
+
+    state: int
+    time: float
+    object: str
+
+
+class SampledTrajectory(_Model):
+    states: OutMatrix = Field(description="the sampled true states ((T+1) x n)")
+    first_collision: FirstCollision | None = None
+
+
 class MonteCarloOut(_Model):
     samples: int
     seed: int
     fcl_queries: int
+    trajectories: list[SampledTrajectory] | None = Field(
+        default=None, description="the first return_samples sampled trajectories, if asked"
+    )
+
+
+class ScenarioWarning(_Model):
+    """Something about the scenario that is probably not what its author meant: the
+    numbers are still right for the request as sent."""
+
+    code: str = Field(description="stable machine-readable name, e.g. start_in_collision")
+    msg: str
+    loc: list[str | int] = Field(description="the request field it is about")
 
 
 class PropagateResponse(_Model):
     times: list[float]
     belief: BeliefOut
     measurements: list[MeasurementOut]
+    warnings: list[ScenarioWarning] = Field(default_factory=list)
 
 
 class RiskResponse(PropagateResponse):
@@ -436,6 +520,7 @@ class CandidateSummary(_Model):
     trajectory: TrajectoryRisk
     peaks: list[ObjectPeak]
     monte_carlo: MonteCarloOut | None = None
+    warnings: list[ScenarioWarning] = Field(default_factory=list)
 
 
 class BatchResponse(_Model):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import copy
 import io
 import json
 import socket
@@ -183,7 +184,7 @@ def test_a_bad_url_exits_2(capsys, write, scenario):
     assert status == 2 and "base_url must be an http(s) URL" in err
 
 
-def test_unreachable_server_exits_2_quickly(write, scenario):
+def test_unreachable_server_exits_3_quickly(write, scenario):
     url = f"http://127.0.0.1:{free_port()}"
     command = [sys.executable, "-m", "occrisk", "assess", write(scenario), "--url", url]
     start = time.monotonic()
@@ -193,7 +194,7 @@ def test_unreachable_server_exits_2_quickly(write, scenario):
         text=True,
         timeout=30,
     )
-    assert proc.returncode == 2, proc.stderr
+    assert proc.returncode == cli.UNREACHABLE == 3, proc.stderr
     assert time.monotonic() - start < 15
     assert f"cannot connect to the occrisk service at {url} (after 2 attempts)" in proc.stderr
     assert proc.stdout == ""
@@ -282,3 +283,229 @@ def test_serve_on_a_busy_port_exits_2(capsys):
 def test_serve_refuses_a_bad_port(capsys):
     status, _, err = run(capsys, "serve", "--port", "70000")
     assert status == 2 and "--port must be in 0..65535" in err
+
+
+# ------------------------------------------------------- exit statuses and --json errors
+
+
+def test_the_exit_statuses_are_distinct_and_documented(capsys):
+    assert (cli.SAFE, cli.UNSAFE, cli.ERROR, cli.UNREACHABLE) == (0, 1, 2, 3)
+    for argv in (["--help"], ["assess", "--help"], ["plot", "--help"]):
+        with pytest.raises(SystemExit):
+            cli.main(argv)
+        text = " ".join(capsys.readouterr().out.split())
+        assert "3 service unreachable (connection failed or timed out)" in text
+    assert "3 the service could not be reached" in " ".join((cli.__doc__ or "").split())
+
+
+def test_a_read_timeout_exits_3(capsys, write, scenario):
+    # A socket that listens but never answers: the request is sent, no reply comes.
+    with socket.socket() as silent:
+        silent.bind(("127.0.0.1", 0))
+        silent.listen()
+        url = f"http://127.0.0.1:{silent.getsockname()[1]}"
+        status, out, err = run(
+            capsys, "assess", write(scenario), "--url", url, "--timeout", "0.5", "--retries", "0"
+        )
+    assert status == cli.UNREACHABLE and out == ""
+    assert "occrisk: error:" in err and "read timeout of 0.5 s expired" in err
+    assert "--local computes without one" in err
+
+
+def test_json_unreachable_is_one_json_object_on_stdout(capsys, write, scenario):
+    url = f"http://127.0.0.1:{free_port()}"
+    status, out, err = run(
+        capsys, "assess", write(scenario), "--url", url, "--retries", "0", "--json"
+    )
+    assert status == 3 and err == ""
+    error = json.loads(out)
+    assert error["error"] == "OccriskConnectionError"
+    assert error["exit_status"] == 3 and error["status_code"] is None
+    assert f"cannot connect to the occrisk service at {url}" in error["message"]
+    assert error["detail"] == [
+        {"loc": [], "msg": error["message"], "type": "OccriskConnectionError"}
+    ]
+    assert "--local" in error["hint"]
+
+
+def test_json_invalid_scenario_carries_the_services_detail(capsys, write, scenario):
+    scenario["robot"]["belief"]["cov"] = [[1, 0.5, 0], [0, 1, 0], [0, 0, 1]]
+    status, out, err = run(capsys, "assess", write(scenario), "--local", "--json")
+    assert status == 2 and err == ""
+    error = json.loads(out)
+    assert (error["error"], error["status_code"], error["exit_status"]) == (
+        "InvalidRequestError",
+        422,
+        2,
+    )
+    (item,) = error["detail"]
+    assert item["loc"] == ["body", "robot", "belief", "cov"]
+    assert item["msg"].startswith("must be symmetric")
+    assert error["hint"] is None
+
+
+@pytest.mark.parametrize(
+    ("argv", "loc", "message"),
+    [
+        (["assess", "{missing}", "--local", "--json"], ["scenario"], "cannot read the scenario"),
+        (["assess", "{bad}", "--local", "--json"], ["scenario"], "is not valid JSON"),
+        (["assess", "x.json", "--json", "--threshold", "0"], ["argv"], "must be in (0, 1]"),
+        (["assess", "--json"], ["argv"], "the following arguments are required: scenario"),
+        (["assess", "x.json", "--js", "--url", "ftp://h"], ["--url"], "http(s) URL"),
+        (["assess", "{ok}", "--local", "--json", "--samples", "0", "--seed", "1"], ["--seed"], ""),
+    ],
+)
+def test_json_usage_errors_are_json_too(capsys, tmp_path, write, scenario, argv, loc, message):
+    names = {
+        "{missing}": str(tmp_path / "missing.json"),
+        "{bad}": write("{nope", "bad.json"),
+        "{ok}": write(scenario),
+    }
+    status, out, err = run(capsys, *[names.get(a, a) for a in argv])
+    assert status == 2 and err == ""
+    error = json.loads(out)
+    assert error["error"] == "UsageError" and error["exit_status"] == 2
+    assert error["detail"][0]["loc"] == loc and message in error["message"]
+
+
+def fake_local(monkeypatch, answer: wire.RiskResponse) -> list[dict]:
+    """Make ``--local`` answer ``answer``; the requests it was given."""
+    from occrisk.results import RiskResult
+
+    seen: list[dict] = []
+
+    class Local:
+        def __init__(self, **_: object) -> None:
+            pass
+
+        def risk(self, request: dict) -> RiskResult:
+            seen.append(copy.deepcopy(request))
+            return RiskResult.from_wire(answer)
+
+    monkeypatch.setattr(cli, "LocalRiskClient", Local)
+    return seen
+
+
+@pytest.fixture
+def warned(risk_body) -> wire.RiskResponse:
+    response = wire.RiskResponse.model_validate_json(risk_body)
+    response.warnings = [
+        wire.ScenarioWarning(
+            code="start_in_collision", msg="P = 1 at t = 0", loc=["robot", "belief"]
+        ),
+        wire.ScenarioWarning(code="no_loc", msg="about the whole request", loc=[]),
+    ]
+    return response
+
+
+@pytest.mark.parametrize("extra", [[], ["--json"]])
+def test_warnings_are_printed_to_stderr(capsys, monkeypatch, write, scenario, warned, extra):
+    fake_local(monkeypatch, warned)
+    status, out, err = run(capsys, "assess", write(scenario), "--local", *extra)
+    assert status == 1
+    assert err.splitlines() == [
+        "warning: start_in_collision: P = 1 at t = 0 (at robot.belief)",
+        "warning: no_loc: about the whole request",
+    ]
+    if extra:
+        assert json.loads(out)["warnings"][0]["code"] == "start_in_collision"
+
+
+# -------------------------------------------------------------------------------- plot
+
+
+@pytest.mark.parametrize(("suffix", "magic"), [(".png", b"\x89PNG"), (".svg", b"<?xml")])
+def test_plot_writes_the_image_of_its_suffix(capsys, tmp_path, write, scenario, suffix, magic):
+    target = tmp_path / f"risk{suffix}"
+    status, out, err = run(capsys, "plot", write(scenario), "-o", str(target), "--local")
+    assert status == 0, err
+    assert target.read_bytes().startswith(magic)
+    assert out.strip() == (
+        f"wrote {target} (unsafe at threshold 0.01; computed in process (--local))"
+    )
+
+
+def test_plot_writes_a_pdf_and_asks_for_the_samples(
+    capsys, monkeypatch, tmp_path, write, scenario, warned
+):
+    seen = fake_local(monkeypatch, warned)
+    target = tmp_path / "risk.pdf"
+    argv = ["plot", write(scenario), "-o", str(target), "--local", "--samples", "7", "--seed", "5"]
+    status, _, err = run(capsys, *argv)
+    assert status == 0 and target.read_bytes().startswith(b"%PDF")
+    assert seen[0]["monte_carlo"] == {"samples": 500, "seed": 5, "return_samples": 7}
+    assert "warning: start_in_collision" in err
+
+
+@pytest.mark.parametrize(
+    ("monte_carlo", "count", "expected"),
+    [
+        ({"samples": 500}, None, {"samples": 500, "return_samples": cli.PLOT_SAMPLES}),
+        ({"samples": 10}, None, {"samples": 10, "return_samples": 10}),
+        ({"samples": 10, "return_samples": 4}, None, {"samples": 10, "return_samples": 4}),
+        ({"samples": 10, "return_samples": 4}, 0, {"samples": 10, "return_samples": 0}),
+        (None, None, None),
+        (None, 0, None),
+    ],
+)
+def test_plot_sample_count(monte_carlo, count, expected):
+    scenario = {} if monte_carlo is None else {"monte_carlo": dict(monte_carlo)}
+    cli.ask_for_samples(scenario, count)
+    assert scenario.get("monte_carlo") == expected
+
+
+def test_plot_samples_without_monte_carlo_is_a_usage_error(capsys, tmp_path, write, scenario):
+    del scenario["monte_carlo"]
+    argv = ["plot", write(scenario), "-o", str(tmp_path / "r.png"), "--local", "--samples", "5"]
+    status, _, err = run(capsys, *argv)
+    assert status == 2 and "--samples draws sampled trajectories, which need Monte Carlo" in err
+
+
+def test_plot_refuses_an_unknown_format_before_computing(
+    capsys, monkeypatch, tmp_path, write, scenario
+):
+    seen = fake_local(monkeypatch, wire.RiskResponse.model_construct())
+    status, _, err = run(capsys, "plot", write(scenario), "-o", str(tmp_path / "r.jpg"), "--local")
+    assert status == 2 and seen == []
+    assert "--output must end in .png, .svg, .pdf (the image format), got 'r.jpg'" in err
+
+
+def test_plot_without_matplotlib_names_the_extra(capsys, monkeypatch, tmp_path, write, scenario):
+    def missing(name: str):
+        raise ImportError(f"occrisk.plot needs matplotlib [{name}]")
+
+    monkeypatch.setattr(cli.importlib, "import_module", missing)
+    status, _, err = run(capsys, "plot", write(scenario), "-o", str(tmp_path / "r.png"), "--local")
+    assert status == 2
+    assert (
+        '`occrisk plot` needs matplotlib, which is not installed here: pip install "occrisk[plot]"'
+        in err
+    )
+
+
+def test_plot_to_an_unwritable_place_exits_2(capsys, tmp_path, write, scenario):
+    target = tmp_path / "no" / "such" / "dir" / "r.png"
+    status, _, err = run(capsys, "plot", write(scenario), "-o", str(target), "--local")
+    assert status == 2 and f"cannot write {target}" in err
+
+
+def test_plot_with_the_service_unreachable_exits_3(capsys, tmp_path, write, scenario):
+    url = f"http://127.0.0.1:{free_port()}"
+    argv = ["plot", write(scenario), "-o", str(tmp_path / "r.png"), "--url", url, "--retries", "0"]
+    status, out, err = run(capsys, *argv)
+    assert status == 3 and out == "" and "cannot connect" in err
+    assert not (tmp_path / "r.png").exists()
+
+
+def test_plot_against_a_running_server(capsys, live_server, tmp_path, write, scenario):
+    target = tmp_path / "risk.png"
+    status, out, err = run(capsys, "plot", write(scenario), "-o", str(target), "--url", live_server)
+    assert status == 0, err
+    assert target.read_bytes().startswith(b"\x89PNG") and live_server in out
+
+
+def test_plot_needs_an_output(capsys, write, scenario):
+    with pytest.raises(SystemExit) as info:
+        cli.main(["plot", write(scenario), "--local"])
+    assert info.value.code == 2
+    assert "the following arguments are required: -o/--output" in capsys.readouterr().err

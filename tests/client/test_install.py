@@ -82,7 +82,7 @@ def test_the_client_installs_alone_in_a_fresh_venv(tmp_path, live_server, scenar
         assert result.returncode == 2, result.stderr
         assert "needs the occrisk service, which is not installed here" in result.stderr
     down = cli("assess", str(path), "--url", f"http://127.0.0.1:{free_port()}", "--retries", "0")
-    assert down.returncode == 2 and "cannot connect" in down.stderr
+    assert down.returncode == 3 and "cannot connect" in down.stderr
     # ... and the client-only install talks to a real service.
     remote = cli("assess", str(path), "--url", live_server)
     assert remote.returncode == 1, remote.stderr

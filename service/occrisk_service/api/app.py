@@ -18,7 +18,7 @@ from .auth import Authorized
 from .body_limit import BodySizeLimit
 from .errors import install_error_handlers
 from .observe import Metrics, Observe
-from .routers import meta, ops, risk, worlds
+from .routers import inspector, meta, ops, risk, worlds
 
 DESCRIPTION = """
 Collision risk of candidate robot trajectories under uncertainty: the belief
@@ -61,6 +61,7 @@ def create_app(
     for router in (risk.router, worlds.router, meta.router):
         app.include_router(router, dependencies=[Authorized])
     app.include_router(ops.router)
+    app.include_router(inspector.router)  # open like /docs: the page holds no secret
     app.mount(
         ops.DOCS_ASSETS,
         StaticFiles(packages=[("fastapi_offline", "static")]),

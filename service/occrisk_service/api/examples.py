@@ -33,6 +33,10 @@ def risk() -> dict[str, Any]:
             "A bicycle with an uncertain wheelbase down a ROS-map corridor",
             scenario("corridor"),
         ),
+        "safe_pass": _example(
+            "A safe plan: a unicycle down a warehouse aisle past a picker and a trolley",
+            scenario("safe_pass"),
+        ),
     }
 
 
