@@ -525,136 +525,6 @@ def recommend(results: Sequence[Measured], http_fit: Fit) -> dict[str, float]:
     return out
 
 
-# --------------------------------------------------------------------------- proposal
-
-#: Proposed extra collision_tests units per (sample, state, obstacle) pair: the work of
-#: a pair that does not grow with the vertices (its centre draw, distance, counting).
-PAIR_OVERHEAD = 2
-
-
-def vertex_count(shape: dict[str, Any]) -> int:
-    """Vertices of a wire shape, 0 for a circle."""
-    return {"circle": 0, "rectangle": 4}.get(shape["type"], len(shape.get("vertices", [])))
-
-
-def robots_of(req: Request, batch: bool) -> list[tuple[dict, int]]:
-    """(robot, steps) of every candidate."""
-    if batch:
-        return [(c.get("robot") or req["robot"], len(c["controls"])) for c in req["candidates"]]
-    return [(req["robot"], len(req["controls"]))]
-
-
-def obstacles_of(req: Request, batch: bool) -> list[dict]:
-    """The inline obstacles of a request."""
-    world = req.get("world") or {}
-    found: list[dict] = world.get("obstacles") or req.get("obstacles") or []
-    return found
-
-
-@dataclass(frozen=True)
-class Proposal:
-    """A refined cost model: the current terms plus
-
-    - ``collision_tests``: :data:`PAIR_OVERHEAD` more units per pair;
-    - ``analytic_evaluations``: a disc (circle robot and circle obstacle) counts
-      ``disc_units`` instead of 1, and a turning polygon robot against a circle, whose
-      bounds are two discs, 2 ``disc_units`` instead of 2 (k_r + 64);
-    - ``grid_cell_tests``: e = 1 + edges / 4 for a polygon footprint instead of
-      1 + edges (measured on all-unknown grids: a pentagon's or octagon's cell test
-      costs 2-3x a circle's, not 6x or 9x);
-    - ``belief_states``: T+1 per candidate (the analytic propagation and the per-state
-      part of the response; in engine/cost.py since a0f8f16).
-    """
-
-    constants: dict[str, float]
-    disc_units: int
-
-    def terms(
-        self,
-        work: WorkEstimate,
-        req: Request,
-        batch: bool,
-        obstacles: list[dict] | None = None,
-    ) -> dict[str, float]:
-        """The proposed units of a request whose current estimate is ``work``."""
-        terms = dict(work.terms)
-        samples = req.get("monte_carlo", {}).get("samples", 0)
-        obstacles = obstacles_of(req, batch) if obstacles is None else obstacles
-        terms["belief_states"] = 0.0
-        for robot, steps in robots_of(req, batch):
-            states = steps + 1
-            shape = robot["shape"]
-            turning = robot["motion"]["model"] in ("unicycle", "bicycle")
-            terms["belief_states"] += states
-            terms["grid_cell_tests"] *= grid_scale(shape)
-            terms["collision_tests"] += samples * states * len(obstacles) * PAIR_OVERHEAD
-            for o in obstacles:
-                if o["shape"]["type"] != "circle":
-                    continue
-                if shape["type"] == "circle":
-                    terms["analytic_evaluations"] += states * (self.disc_units - 1)
-                elif turning:
-                    current = 2 * (vertex_count(shape) + 64)
-                    terms["analytic_evaluations"] += states * (2 * self.disc_units - current)
-        return terms
-
-    def seconds(self, work: WorkEstimate, req: Request, batch: bool, **kw: Any) -> float:
-        return sum(
-            units * self.constants.get(term, 0.0)
-            for term, units in self.terms(work, req, batch, **kw).items()
-        )
-
-
-def grid_scale(shape: dict[str, Any]) -> float:
-    """Proposed / current grid cell-test weight e of a footprint."""
-    k = vertex_count(shape)
-    return (1 + k / 4) / (1 + k)
-
-
-def is_disc_case(m: Measured) -> bool:
-    robot = m.case.request["robot"]["shape"]["type"]
-    return robot == "circle" and all(
-        o["shape"]["type"] == "circle" for o in obstacles_of(m.case.request, m.case.batch)
-    )
-
-
-def propose(results: Sequence[Measured], http_fit: Fit, recommended: dict[str, float]) -> Proposal:
-    """The refined model's constants from the measurements (:data:`MARGIN` x the max)."""
-    analytic = [m for m in results if m.case.term == "analytic_evaluations"]
-    edge = round_up(MARGIN * max(m.per_unit for m in analytic if not is_disc_case(m)))
-    per_disc = max(
-        m.term_seconds / (len(m.case.request["controls"]) + 1) / len(m.case.request["obstacles"])
-        for m in analytic
-        if is_disc_case(m)
-    )
-    collision = [m for m in results if m.case.term == "collision_tests"]
-    per_pair_unit = max(
-        m.term_seconds
-        / (
-            m.term_units
-            + m.case.request["monte_carlo"]["samples"]
-            * (len(m.case.request["controls"]) + 1)
-            * len(m.case.request["obstacles"])
-            * PAIR_OVERHEAD
-        )
-        for m in collision
-    )
-    per_cell = max(
-        m.term_seconds / (m.term_units * grid_scale(m.case.request["robot"]["shape"]))
-        for m in results
-        if m.case.term == "grid_cell_tests"
-    )
-    constants = {
-        **recommended,
-        "collision_tests": round_up(MARGIN * per_pair_unit),
-        "grid_cell_tests": round_up(MARGIN * per_cell),
-        "analytic_evaluations": edge,
-        "response_numbers": round_up(MARGIN * http_fit.a),
-        "belief_states": round_up(MARGIN * http_fit.b),
-    }
-    return Proposal(constants, math.ceil(MARGIN * per_disc / edge))
-
-
 # --------------------------------------------------------------------------- expensive
 
 #: An estimate in seconds of a request (``batch`` says which kind).
@@ -810,12 +680,9 @@ def expensive_rows(estimator: Estimator, label: str) -> list[list[str]]:
 # --------------------------------------------------------------------------- report
 
 
-def print_cases(
-    results: Sequence[Measured], recommended: dict[str, float], proposal: Proposal
-) -> None:
+def print_cases(results: Sequence[Measured], recommended: dict[str, float]) -> None:
     rows = []
     for m in results:
-        proposed = proposal.seconds(m.work, m.case.request, m.case.batch) / m.seconds
         rows.append(
             [
                 m.case.term,
@@ -826,7 +693,6 @@ def print_cases(
                 run.format_seconds(m.seconds),
                 f"{m.ratio(SECONDS_PER_UNIT):.2f}",
                 f"{m.ratio(recommended):.2f}",
-                f"{proposed:.2f}",
             ]
         )
     header = [
@@ -838,9 +704,8 @@ def print_cases(
         "request time",
         "estimate / measured: current",
         "recommended",
-        "proposed",
     ]
-    run.print_table(header, rows, right=8)
+    run.print_table(header, rows, right=7)
 
 
 def print_terms(results: Sequence[Measured], recommended: dict[str, float]) -> None:
@@ -874,10 +739,8 @@ def print_terms(results: Sequence[Measured], recommended: dict[str, float]) -> N
     run.print_table(header, rows, right=6)
 
 
-def scenario_rows(
-    timer: Timer, recommended: dict[str, float], proposal: Proposal
-) -> list[list[str]]:
-    """The benchmark scenarios: measured CPU time beside the three estimates."""
+def scenario_rows(timer: Timer, recommended: dict[str, float]) -> list[list[str]]:
+    """The benchmark scenarios: measured CPU time beside the two estimates."""
     s1 = run.load("S1")
     world = wire.World.model_validate(run.s4_world())
     ref = timer.service.put_world(world).ref
@@ -897,13 +760,7 @@ def scenario_rows(
     for name, req, batch in entries:
         work = run.estimate(req, batch=batch, service=timer.service)
         measured = timer.seconds(req, batch=batch)
-        estimates = [
-            work.seconds(),
-            seconds_with(work, recommended),
-            proposal.seconds(
-                work, req, batch, obstacles=obstacles_of(req, batch) or s1["obstacles"]
-            ),
-        ]
+        estimates = [work.seconds(), seconds_with(work, recommended)]
         cells = [name, run.format_seconds(measured)]
         for estimate in estimates:
             refused = " **refused**" if estimate > limit else ""
@@ -924,6 +781,12 @@ def print_constants(constants: dict[str, float]) -> None:
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-expensive", action="store_true", help="no max-size runs")
+    parser.add_argument(
+        "--terms",
+        nargs="+",
+        choices=sorted(SECONDS_PER_UNIT),
+        help="time only these terms' cases (and skip the scenarios and max-size runs)",
+    )
     args = parser.parse_args(argv)
     started = time.perf_counter()
     print("Command: `.venv/bin/python bench/cost_model.py`\n")
@@ -936,14 +799,15 @@ def main(argv: Sequence[str] | None = None) -> None:
         http_fit, local_fit = response_fits(response_cases(), timer)
         known = {"response_numbers": local_fit.a}
         for case in cases():
+            if args.terms and case.term not in args.terms:
+                continue
             try:
                 results.append(measure(case, timer, known))
             except OccriskError as exc:
                 skipped.append(f"{case.term}, {case.name}: the service refuses it ({exc})")
     recommended = recommend(results, http_fit)
-    proposal = propose(results, http_fit, recommended)
     print("### Cases\n")
-    print_cases(results, recommended, proposal)
+    print_cases(results, recommended)
     for line in skipped:
         print(f"- skipped: {line}")
     print()
@@ -967,16 +831,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     print(f"Recommended constants for the current formulas ({MARGIN:g} x the max):\n")
     print_constants(recommended)
-    print(
-        "Proposed refinement (see Proposal): collision_tests + "
-        f"{PAIR_OVERHEAD} units per pair; a disc counts {proposal.disc_units} "
-        "analytic units (a turning polygon robot vs a circle: two discs); grid e = 1 + "
-        "edges / 4; belief_states = T+1 per candidate; constants:\n"
-    )
-    print_constants(proposal.constants)
+    if args.terms:
+        return
     print("### The benchmark scenarios (in-process CPU time; estimate / measured)\n")
-    header = ["request", "measured", "current", "recommended", "proposed"]
-    run.print_table(header, scenario_rows(Timer(), recommended, proposal), right=4)
+    header = ["request", "measured", "current", "recommended"]
+    run.print_table(header, scenario_rows(Timer(), recommended), right=3)
     if not args.skip_expensive:
         print(
             "### Most expensive allowed requests (estimate just under max_work_seconds = "
@@ -986,9 +845,6 @@ def main(argv: Sequence[str] | None = None) -> None:
             "current": lambda req, batch: run.estimate(req, batch=batch).seconds(),
             "recommended": lambda req, batch: seconds_with(
                 run.estimate(req, batch=batch), recommended
-            ),
-            "proposed": lambda req, batch: proposal.seconds(
-                run.estimate(req, batch=batch), req, batch
             ),
         }
         rows = []

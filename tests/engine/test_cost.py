@@ -5,8 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from occrisk_service.engine.cost import SECONDS_PER_UNIT, WorkEstimate, work_estimate
-from occrisk_service.engine.grid import OccupancyGrid
+from occrisk_service.engine.cost import (
+    CELL_EDGE_WEIGHT,
+    DISC_UNITS,
+    PAIR_OVERHEAD,
+    SECONDS_PER_UNIT,
+    WorkEstimate,
+    work_estimate,
+)
+from occrisk_service.engine.grid import GAUSSIAN_DEFAULT_POINTS, OccupancyGrid, candidate_count
 from occrisk_service.engine.shapes import Circle, rectangle
 
 CIRCLE, ROBOT = Circle(0.3), Circle(0.2)
@@ -40,8 +47,28 @@ def test_terms_are_linear_in_samples_states_and_objects(change, term, factor):
 def test_polygons_cost_more_than_circles():
     circles = estimate()
     boxes = estimate(shape=rectangle(0.5, 0.3), obstacles=(rectangle(0.4, 0.4),))
-    assert boxes.terms["collision_tests"] > 10 * circles.terms["collision_tests"]
+    assert boxes.terms["collision_tests"] > 5 * circles.terms["collision_tests"]
     assert boxes.terms["analytic_evaluations"] > 10 * circles.terms["analytic_evaluations"]
+
+
+def test_units_follow_the_documented_counts():
+    """Pairs: (1 + k_r)(1 + k_o) + PAIR_OVERHEAD; a disc DISC_UNITS; a polygon cell test
+    1 + CELL_EDGE_WEIGHT x its edges (1 for a circle)."""
+    samples, states = 1000, 21
+    circles = estimate()
+    assert circles.terms["collision_tests"] == samples * states * (1 + PAIR_OVERHEAD)
+    assert circles.terms["analytic_evaluations"] == states * DISC_UNITS
+    rect = rectangle(0.5, 0.3)
+    boxes = estimate(shape=rect, obstacles=(rectangle(0.4, 0.4),))
+    assert boxes.terms["collision_tests"] == samples * states * (5 * 5 + PAIR_OVERHEAD)
+    g = grid(0.05)
+    per_pose = {
+        shape: estimate(shape=shape, grids=(g,)).terms["grid_cell_tests"]
+        / (candidate_count(g, shape) * states * (GAUSSIAN_DEFAULT_POINTS + samples))
+        for shape in (ROBOT, rect)
+    }
+    assert per_pose[ROBOT] == 1.0
+    assert per_pose[rect] == 1.0 + 4 * CELL_EDGE_WEIGHT
 
 
 def test_fine_grids_dominate_and_tiny_cells_are_infinite_work():

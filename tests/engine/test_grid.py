@@ -40,7 +40,14 @@ from occrisk_service.engine.grid import (
     probabilities_from_ros,
     sample_grid_collisions,
 )
-from occrisk_service.engine.shapes import Circle, Polygon, Shape, posed_vertices, rectangle
+from occrisk_service.engine.shapes import (
+    Circle,
+    Polygon,
+    Shape,
+    polygon,
+    posed_vertices,
+    rectangle,
+)
 
 # --------------------------------------------------------------------------- helpers
 
@@ -195,7 +202,14 @@ def test_probabilities_from_ros() -> None:
 
 # --------------------------------------------------------------------------- validation
 
-GOOD = {"origin": np.zeros(2), "resolution": 0.1, "width": 3, "height": 2, "p": np.zeros(6)}
+GOOD = {
+    "origin": np.zeros(2),
+    "resolution": 0.1,
+    "width": 3,
+    "height": 2,
+    "p": np.zeros(6),
+    "yaw": 0.0,
+}
 
 
 @pytest.mark.parametrize(
@@ -212,12 +226,16 @@ GOOD = {"origin": np.zeros(2), "resolution": 0.1, "width": 3, "height": 2, "p": 
         ("resolution", np.nan, "resolution", "finite"),
         ("width", 0, "width", ">= 1"),
         ("height", 2.0, "height", "integer"),
+        ("yaw", np.nan, "yaw", "finite"),
+        ("yaw", np.inf, "yaw", "finite"),
+        ("yaw", "north", "yaw", "number"),
+        ("yaw", True, "yaw", "number"),
     ],
 )
 def test_grid_validation_names_field(field: str, value: object, loc: str, words: str) -> None:
     kw: dict[str, Any] = {**GOOD, field: value}
     with pytest.raises(InvalidInputError) as info:
-        OccupancyGrid(kw["origin"], kw["resolution"], kw["width"], kw["height"], kw["p"])
+        OccupancyGrid(kw["origin"], kw["resolution"], kw["width"], kw["height"], kw["p"], kw["yaw"])
     assert info.value.loc == (loc,)
     assert isinstance(info.value, ValueError)
     assert words in str(info.value)
@@ -394,6 +412,31 @@ def test_large_batches_are_chunked_consistently() -> None:
     np.testing.assert_array_equal(full[-7:], p_collision_given_pose(g, HEXAGON, poses[-7:]))
     one = overlapped_cells(g, HEXAGON, poses[12345:12346])[0]
     np.testing.assert_array_equal(overlapped_cells(g, HEXAGON, poses)[12345], one)
+
+
+@pytest.mark.parametrize("name", sorted(GEOM_SHAPES))
+def test_occupied_cells_only_path_equals_every_overlapped_cell(name: str) -> None:
+    """P(collision | x) and the Monte Carlo read only the cells with p > 0 (rows found
+    by the summed-area table): the same numbers as every overlapped cell of the
+    window, on a sparse map with certain cells, inside and beyond the grid."""
+    shape = GEOM_SHAPES[name]
+    rng = np.random.default_rng(sum(map(ord, name)) + 1)
+    p = np.where(rng.random(108) < 0.3, rng.choice([0.2, 0.7, 1.0], 108), 0.0)
+    g = OccupancyGrid(GEOM_GRID.origin, 0.25, 12, 9, p)
+    n = 3000
+    poses = np.column_stack(
+        [rng.uniform(-1.2, 3.5, n), rng.uniform(-0.6, 3.3, n), rng.uniform(-7, 7, n)]
+    )
+    cells = overlapped_cells(g, shape, poses)
+    pc = np.where(cells >= 0, p[np.maximum(cells, 0)], 0.0)
+    np.testing.assert_allclose(
+        p_collision_given_pose(g, shape, poses), 1.0 - np.prod(1.0 - pc, axis=1), atol=1e-15
+    )
+    u = cell_uniforms(3, np.arange(n)[:, None], np.maximum(cells, 0))
+    np.testing.assert_array_equal(
+        sample_grid_collisions(g, shape, poses[:, None, :], seed=3)[:, 0], (u < pc).any(axis=1)
+    )
+    assert 0.1 < np.mean(pc.max(axis=1) > 0) < 0.95  # poses near and away from cells
 
 
 # --------------------------------------------------------------------------- conditional
@@ -653,3 +696,233 @@ def test_mc_certain_and_free_cells() -> None:
     poses = np.array([[[0.5, 0.5, 0.0], [1.5, 0.5, 0.0]]] * 10)
     hit = sample_grid_collisions(grid, Circle(0.2), poses, seed=0)
     assert hit[:, 0].all() and not hit[:, 1].any()
+
+
+# --------------------------------------------------------------------------- rotated grids
+
+# Footprints for the rotated-grid tests: a circle, a rectangle, an off-centre hexagon and
+# a non-convex L (its convex parts).
+ROTATED_SHAPES = {
+    "circle": Circle(0.3),
+    "rect": rectangle(0.7, 0.3),
+    "hexagon": HEXAGON,
+    "L": polygon(0.3 * np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]]) - 0.2),
+}
+
+
+def turn(v: np.ndarray, angle: float) -> np.ndarray:
+    """Row vectors (..., 2) rotated counter-clockwise by ``angle``."""
+    c, s = math.cos(angle), math.sin(angle)
+    return v @ np.array([[c, s], [-s, c]])
+
+
+def to_world(grid_frame: np.ndarray, origin: np.ndarray, yaw: float) -> np.ndarray:
+    """Poses (..., 3) given in a grid's frame (origin ``origin``, axes turned by ``yaw``)
+    expressed in the world: positions turned by yaw about the origin, headings + yaw."""
+    out = np.empty_like(grid_frame)
+    out[..., :2] = origin + turn(grid_frame[..., :2] - origin, yaw)
+    out[..., 2] = grid_frame[..., 2] + yaw
+    return out
+
+
+def random_grid_world(
+    seed: int, yaw: float, origin: tuple[float, float], resolution: float
+) -> tuple[OccupancyGrid, OccupancyGrid, np.random.Generator]:
+    """The same cells twice: rotated by ``yaw`` and axis-aligned (the world described in
+    the rotated grid's frame); p = 0, 1 and in between."""
+    rng = np.random.default_rng(seed)
+    width, height = 9, 7
+    p = rng.choice([0.0, 0.0, 0.3, 0.7, 1.0], width * height)
+    o = np.array(origin)
+    return (
+        OccupancyGrid(o, resolution, width, height, p, yaw=yaw),
+        OccupancyGrid(o, resolution, width, height, p),
+        rng,
+    )
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    yaw=st.floats(-7.0, 7.0),
+    ox=st.floats(-50.0, 50.0),
+    oy=st.floats(-50.0, 50.0),
+    resolution=st.floats(0.1, 0.6),
+    name=st.sampled_from(sorted(ROTATED_SHAPES)),
+)
+def test_rotated_grid_equals_the_world_described_in_its_frame(
+    seed: int, yaw: float, ox: float, oy: float, resolution: float, name: str
+) -> None:
+    """Rigid-motion invariance: a rotated grid and poses in the world give the numbers of
+    the axis-aligned grid and the same poses described in the grid's frame."""
+    shape = ROTATED_SHAPES[name]
+    rotated, aligned, rng = random_grid_world(seed, yaw, (ox, oy), resolution)
+    extent = np.array([9, 7]) * resolution
+    # Grid-frame poses over the grid and beyond its edges (drawn, so no exact touching).
+    n, steps = 40, 4
+    local = np.concatenate(
+        [
+            np.array([ox, oy]) + rng.uniform(-0.3, 1.3, (n, steps, 2)) * extent,
+            rng.uniform(-4, 4, (n, steps, 1)),
+        ],
+        axis=-1,
+    )
+    world = to_world(local, np.array([ox, oy]), yaw)
+    flat_local, flat_world = local.reshape(-1, 3), world.reshape(-1, 3)
+    got = overlapped_cells(rotated, shape, flat_world)
+    want = overlapped_cells(aligned, shape, flat_local)
+    assert [cell_set(r) for r in got] == [cell_set(r) for r in want]
+    np.testing.assert_allclose(
+        p_collision_given_pose(rotated, shape, flat_world),
+        p_collision_given_pose(aligned, shape, flat_local),
+        rtol=1e-13,
+        atol=0,
+    )
+    np.testing.assert_allclose(
+        p_collision_given_path(rotated, shape, world),
+        p_collision_given_path(aligned, shape, local),
+        rtol=1e-13,
+        atol=0,
+    )
+    np.testing.assert_array_equal(
+        sample_grid_collisions(rotated, shape, world, seed=seed),
+        sample_grid_collisions(aligned, shape, local, seed=seed),
+    )
+    # The Gaussian rule: the belief in the world is the grid-frame belief turned by yaw.
+    t = 3
+    mean_local = np.column_stack(
+        [np.array([ox, oy]) + rng.uniform(0, 1, (t, 2)) * extent, rng.uniform(-3, 3, t)]
+    )
+    a = rng.normal(size=(t, 3, 3)) * [0.6 * resolution, 0.6 * resolution, 0.5]
+    cov_local = a @ a.transpose(0, 2, 1)
+    jac = np.eye(3)
+    jac[:2, :2] = turn(np.eye(2), yaw).T  # R(yaw): grid frame to world
+    np.testing.assert_allclose(
+        p_collision_gaussian(
+            rotated, shape, to_world(mean_local, np.array([ox, oy]), yaw), jac @ cov_local @ jac.T
+        ),
+        p_collision_gaussian(aligned, shape, mean_local, cov_local),
+        rtol=0,
+        atol=1e-12,
+    )
+
+
+def world_cell_hits(grid: OccupancyGrid, shape: Shape, pose: np.ndarray, scale: float) -> set[int]:
+    """Cells of a (rotated) grid meeting the footprint scaled by ``scale`` about an
+    interior point, decided in world coordinates from the cells' corners built here:
+    a circle by its distance to each closed quadrilateral, a polygon part by vertex
+    containment both ways or crossing edges (closed convex sets)."""
+    i, j = np.meshgrid(np.arange(grid.width), np.arange(grid.height))
+    h = grid.resolution
+    local = np.stack(
+        [
+            np.stack([i * h, j * h], -1),
+            np.stack([(i + 1) * h, j * h], -1),
+            np.stack([(i + 1) * h, (j + 1) * h], -1),
+            np.stack([i * h, (j + 1) * h], -1),
+        ],
+        axis=2,
+    ).reshape(-1, 4, 2)  # (cells, 4, 2), CCW, row-major like the flat index
+    quads = grid.origin + turn(local, grid.yaw)
+    edges_a, edges_b = quads, np.roll(quads, -1, axis=1)
+    if isinstance(shape, Circle):
+        centre, r = pose[:2], shape.radius * scale
+        inside = np.all(_cross(edges_a, edges_b, centre[None, None]) >= 0, axis=1)
+        d = centre - edges_a
+        e = edges_b - edges_a
+        tt = np.clip(np.sum(d * e, -1) / np.sum(e * e, -1), 0, 1)
+        gap = np.linalg.norm(d - tt[..., None] * e, axis=-1).min(axis=1)
+        return {int(c) for c in np.flatnonzero(inside | (gap <= r))}
+    hull_verts = posed_vertices(shape.hull, pose[None, :2], pose[None, 2])[0]
+    kernel = hull_verts.mean(axis=0) if shape.is_convex else None
+    out: set[int] = set()
+    for part in shape.convex_parts:
+        verts = posed_vertices(part, pose[None, :2], pose[None, 2])[0]
+        about = kernel if kernel is not None else pose[:2]
+        verts = about + (verts - about) * scale
+        v_in = np.all(_cross(edges_a[:, None], edges_b[:, None], verts[None, :, None]) >= 0, axis=2)
+        pa, pb = verts, np.roll(verts, -1, axis=0)
+        c_in = np.all(_cross(pa[None, None], pb[None, None], quads[:, :, None]) >= 0, axis=2)
+        p1, p2 = pa[None, :, None], pb[None, :, None]
+        q1, q2 = edges_a[:, None], edges_b[:, None]
+        seg = (_cross(q1, q2, p1) * _cross(q1, q2, p2) <= 0) & (
+            _cross(p1, p2, q1) * _cross(p1, p2, q2) <= 0
+        )
+        hit = v_in.any(axis=1) | c_in.any(axis=1) | seg.any(axis=(1, 2))
+        out |= {int(c) for c in np.flatnonzero(hit)}
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(ROTATED_SHAPES))
+@pytest.mark.parametrize("yaw", [0.3, -2.2, math.pi / 2])
+def test_rotated_grid_matches_direct_geometry(name: str, yaw: float) -> None:
+    """Overlapped cells, P(collision | x) and the Monte Carlo indicators of a rotated
+    grid against the cells' world corners, without the module's frame change."""
+    shape = ROTATED_SHAPES[name]
+    rng = np.random.default_rng(int(1000 * yaw) % 2**32 + len(name))
+    p = rng.choice([0.0, 0.2, 0.6, 1.0], 12 * 9)
+    grid = OccupancyGrid(np.array([-0.35, 0.2]), 0.25, 12, 9, p, yaw=yaw)
+    corners = grid.cell_corners(np.arange(grid.n_cells))
+    i, j = np.arange(grid.n_cells) % 12, np.arange(grid.n_cells) // 12
+    np.testing.assert_allclose(
+        corners[:, 0], grid.origin + turn(np.column_stack([i, j]) * 0.25, yaw), atol=1e-15
+    )
+    # World poses around the rotated grid (centre, half-diagonal ~1.9 m).
+    centre = grid.origin + turn(np.array([1.5, 1.125]), yaw)
+    n = 120
+    poses = np.column_stack([centre + rng.uniform(-2.3, 2.3, (n, 2)), rng.uniform(-7, 7, n)])
+    cells = overlapped_cells(grid, shape, poses)
+    exact = p_collision_given_pose(grid, shape, poses)
+    hits = sample_grid_collisions(grid, shape, poses[:, None, :], seed=5)
+    u = cell_uniforms(5, np.arange(n)[:, None], np.arange(grid.n_cells)[None, :])
+    met = 0
+    for k, pose in enumerate(poses):
+        got = cell_set(cells[k])
+        inner = world_cell_hits(grid, shape, pose, 1.0 - SLACK)
+        outer = world_cell_hits(grid, shape, pose, 1.0 + SLACK)
+        assert inner <= got <= outer, (pose, inner - got, got - outer)
+        if inner != outer:
+            continue  # within rounding of a touch
+        met += bool(got)
+        expected = 1.0 - np.prod([1.0 - p[c] for c in got])
+        assert exact[k] == pytest.approx(expected, abs=1e-14)
+        assert hits[k, 0] == any(u[k, c] < p[c] for c in got)
+    assert met > n // 3  # many poses meet the grid
+
+
+def test_rotated_grid_gaussian_rule_matches_world_frame_sampling() -> None:
+    """The analytic rule of a rotated grid (mean and covariance turned into the grid's
+    frame) against the average of P(collision | x) over poses drawn in the world."""
+    yaw = 0.9
+    p = np.zeros((20, 20))
+    p[:, 10] = 1.0  # a certain wall along the grid's y axis ...
+    p[8:12, 10] = 0.0  # ... with a doorway
+    p[::3, 4] = 0.3
+    grid = OccupancyGrid(np.array([2.0, -1.0]), 0.1, 20, 20, p.ravel(), yaw=yaw)
+    # A belief stretched along the wall's direction in the world, 28 cm in front of it:
+    # a wrongly turned covariance would put it across the wall.
+    along = np.array([-math.sin(yaw), math.cos(yaw)])
+    across = np.array([math.cos(yaw), math.sin(yaw)])
+    mean = np.concatenate([grid.origin + 0.72 * across + 0.6 * along, [0.4]])
+    cov = np.zeros((3, 3))
+    cov[:2, :2] = 0.25**2 * np.outer(along, along) + 0.03**2 * np.outer(across, across)
+    cov[2, 2] = 0.3**2
+    shape = ROBOT_RECT
+    got = p_collision_gaussian(grid, shape, mean[None], cov[None])[0]
+    rng = np.random.default_rng(12)
+    x = rng.multivariate_normal(mean, cov, size=100_000)
+    cond = p_collision_given_pose(grid, shape, x)
+    est, se = cond.mean(), cond.std() / math.sqrt(len(cond))
+    assert 0.05 < est < 0.95
+    assert abs(got - est) <= 4 * se + GAUSSIAN_ABS_ERROR_ALLOWANCE
+    # The same belief with its covariance turned across the wall gives a clearly different
+    # answer, so the check above can tell the two apart.
+    wrong = np.array(cov)
+    wrong[:2, :2] = 0.25**2 * np.outer(across, across) + 0.03**2 * np.outer(along, along)
+    assert abs(p_collision_gaussian(grid, shape, mean[None], wrong[None])[0] - est) > 0.05
+
+
+def test_from_ros_takes_the_origin_yaw() -> None:
+    g = OccupancyGrid.from_ros([1.0, 2.0], 0.5, 2, 1, [0, 100], unknown_prior=0.5, yaw=0.25)
+    assert g.yaw == 0.25 and g.possibly_occupied
+    assert not OccupancyGrid(np.zeros(2), 1.0, 2, 1, np.zeros(2)).possibly_occupied

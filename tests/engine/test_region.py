@@ -25,6 +25,7 @@ from occrisk_service.engine.errors import InvalidInputError
 from occrisk_service.engine.region import (
     minkowski_sum,
     p_convex_polygon,
+    p_rounded_polygon_bound,
     p_rounded_polygon_bounds,
 )
 from occrisk_service.engine.shapes import rectangle, rotation
@@ -645,3 +646,26 @@ def test_rounded_bounds_reject_bad_radius_and_segments(radius, segments, match):
 def test_invalid_input_is_a_value_error():
     with pytest.raises(ValueError, match=r"\(N, 2\)"):
         p_convex_polygon(np.zeros(3), GOOD_COV, SQUARE)
+
+
+@pytest.mark.parametrize("radius", [0.0, 1e-300, 0.4, 3.0])
+def test_one_rounded_bound_equals_that_of_the_pair(radius):
+    rng = np.random.default_rng(7)
+    mean = rng.normal(0, 1.5, (30, 2))
+    a = rng.normal(size=(30, 2, 2)) * 0.7
+    cov = a @ a.transpose(0, 2, 1)
+    cov[0] = 0.0  # singular covariances take their own paths
+    cov[1] = np.outer([0.3, 0.1], [0.3, 0.1])
+    lower, upper = p_rounded_polygon_bounds(mean, cov, SQUARE, radius)
+    np.testing.assert_array_equal(
+        p_rounded_polygon_bound(mean, cov, SQUARE, radius, "lower"), lower
+    )
+    alone = p_rounded_polygon_bound(mean, cov, SQUARE, radius, "upper")
+    np.testing.assert_array_equal(np.maximum(alone, lower), upper)
+    assert np.all(alone >= lower - 1e-15)
+
+
+def test_one_rounded_bound_names_a_bad_side():
+    with pytest.raises(InvalidInputError, match="side") as info:
+        p_rounded_polygon_bound(GOOD_MEAN, GOOD_COV, SQUARE, 0.5, "middle")
+    assert info.value.loc == ("side",)

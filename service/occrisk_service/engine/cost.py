@@ -8,8 +8,10 @@ request whose estimated time exceeds its limit and names the dominant term.
 Terms, for T controls, N Monte Carlo samples, n state components:
 
 - ``sample_states``: N (T+1) n numbers of sampled states (simulation and moments);
-- ``collision_tests``: N (T+1) sum over obstacles of (1 + k_r)(1 + k_o), with k the
-  vertex count of a polygon (0 for a circle): the vectorized exact tests. With a
+- ``collision_tests``: N (T+1) sum over obstacles of (1 + k_r)(1 + k_o) +
+  :data:`PAIR_OVERHEAD`, with k the vertex count of a polygon (0 for a circle): the
+  vectorized exact tests, plus the work of a pair that does not grow with the vertices
+  (centre draw, distance, counting; a circle pair measures ~3 units, not 1). With a
   non-convex shape k is that of the convex hull, plus f times the units of the
   convex-part pairs tested (:func:`geometry.part_plan`) on the poses whose hulls meet;
 - ``fcl_queries``: N (T+1) f per obstacle pair whose part pairs do not all fit the
@@ -19,12 +21,15 @@ Terms, for T controls, N Monte Carlo samples, n state components:
   estimate for trajectories that are not in collision most of the time, and may be
   exceeded (up to 4x) by ones that are;
 - ``analytic_evaluations``: (T+1) sum over obstacles of the edges of the region
-  integrated (1 for a disc; the polygon's edges, plus 64 per rounded corner); twice
-  over (hulls and largest convex parts) with a non-convex shape;
+  integrated (the polygon's edges, plus 64 per rounded corner; a disc counts
+  :data:`DISC_UNITS`: one disc integral measures ~9-22 us, a region edge 1-4 us);
+  twice over (hulls and largest convex parts) with a non-convex shape;
 - ``grid_cell_tests``: sum over grids of K (T+1) (4096 + N) e, with K the candidate
-  cells per pose and e = 1 + the edges of the footprint's convex parts (0 for a
-  circle; measured: a turning pentagon costs about 5x a circle per cell):
-  footprint-cell overlap tests of the analytic rule and of the Monte Carlo;
+  cells per pose and e = 1 + (the edges of the footprint's convex parts) / 4 (1 for a
+  circle; measured on all-unknown maps: a rectangle's or an octagon's cell test costs
+  2-3x a circle's): footprint-cell overlap tests of the analytic rule and of the Monte
+  Carlo. The worst case, every cell possibly occupied; maps with sparse possibly
+  occupied cells cost far less (only those cells near a pose are tested);
 - ``response_numbers``: numbers in the response (serialisation and its memory);
 - ``belief_states``: T+1 per candidate, the per-state work whatever the request holds
   (propagation, per-state series, per-step Monte Carlo overheads).
@@ -44,10 +49,10 @@ from .shapes import Circle, Shape
 #: of the benchmark scenarios is 1x-2.5x the measured time).
 SECONDS_PER_UNIT: dict[str, float] = {
     "sample_states": 150e-9,  # measured 38-131 ns (per-step overheads included)
-    "collision_tests": 12e-9,  # measured median 5.4 ns, max 15 ns
+    "collision_tests": 12e-9,  # measured 0.5-7.3 ns (circle pairs the most)
     "fcl_queries": 15e-6,
-    "analytic_evaluations": 4e-6,  # measured median 1.7 us
-    "grid_cell_tests": 10e-9,  # measured median 4 ns, max 19 ns
+    "analytic_evaluations": 4e-6,  # measured median 1.9 us, a disc 6 units (22 us) at most
+    "grid_cell_tests": 12e-9,  # measured 0.4-23 ns (all-unknown maps the most)
     "response_numbers": 500e-9,  # measured 344-461 ns (validation and JSON)
     "belief_states": 75e-6,  # per state and candidate: propagation, series, bookkeeping
 }
@@ -62,6 +67,12 @@ UNITS: dict[str, str] = {
 }
 #: Disc sides of the polygons that bracket a rounded corner (region.p_rounded_polygon_bounds).
 _ROUNDED_SIDES = 64
+#: Analytic units of one disc integral (circle robot vs circle obstacle).
+DISC_UNITS = 6
+#: Collision-test units of a (sample, state, obstacle) pair beyond its vertex tests.
+PAIR_OVERHEAD = 2
+#: A footprint edge adds this fraction of a circle's cell test to the cost of a cell.
+CELL_EDGE_WEIGHT = 0.25
 #: Assumed upper bound on the fraction of sampled poses at which the convex hulls of the
 #: robot and a non-convex obstacle (or of a non-convex robot and an obstacle) meet.
 HULL_OVERLAP_FRACTION = 0.25
@@ -79,7 +90,7 @@ def _region_edges(robot: Shape, obstacle: Shape) -> int:
             robot.convex_parts[0], obstacle.convex_parts[0]
         )
     if isinstance(robot, Circle) and isinstance(obstacle, Circle):
-        return 1
+        return DISC_UNITS
     # At most an inner and an outer polygon, each with 64 sides for a rounded corner.
     return 2 * (vertex_count(robot) + vertex_count(obstacle) + _ROUNDED_SIDES)
 
@@ -87,15 +98,17 @@ def _region_edges(robot: Shape, obstacle: Shape) -> int:
 def _pair_tests(robot: Shape, obstacle: Shape) -> tuple[float, float]:
     """Per pose: vectorized pose-vertex units and FCL queries for one obstacle."""
     units = float((1 + robot.hull.vertex_count) * (1 + obstacle.hull.vertex_count))
+    units += PAIR_OVERHEAD
     plan = part_plan(robot, obstacle)
     units += HULL_OVERLAP_FRACTION * plan.units
     return units, 0.0 if plan.complete else HULL_OVERLAP_FRACTION
 
 
-def _cell_edges(shape: Shape) -> int:
-    """Relative work of one footprint-cell test: 1 for a circle, else 1 + the edges of
-    the convex parts (each edge is one more separating-axis test of every cell)."""
-    return 1 + sum(p.vertex_count for p in shape.convex_parts)
+def _cell_edges(shape: Shape) -> float:
+    """Relative work of one footprint-cell test: 1 for a circle, else 1 +
+    :data:`CELL_EDGE_WEIGHT` x the edges of the convex parts (each edge is one more
+    separating-axis test of every cell)."""
+    return 1.0 + CELL_EDGE_WEIGHT * sum(p.vertex_count for p in shape.convex_parts)
 
 
 def _candidates(grid: grid_mod.OccupancyGrid, shape: Shape) -> float:

@@ -25,15 +25,16 @@ each on the pairs the previous one left:
 never make any.
 
 :class:`PosedRobot` holds the per-pose work that does not depend on the obstacle
-(cos/sin of the headings, rotated vertices and edge normals), computed once, on first
-use, and shared by every obstacle. A bounding/inscribed-circle test first settles the
-clear-cut pairs so the exact tests run only on the rest.
+(cos/sin of the headings), computed once, on first use, and shared by every obstacle.
+A bounding/inscribed-circle test first settles the clear-cut pairs so the exact tests
+run only on the rest; they gather the cos/sin of those poses only and form every
+rotated vertex or normal where it is used (gathering cached rotated polygons cost more
+than the arithmetic they saved).
 :func:`sampled_collisions_fcl` sends every pair through FCL instead: the reference.
 
-Memory, for M = N (T+1) poses: a polygon robot caches 4 K_r floats per pose (rotated
-vertices and normals; of its hull if it is not convex); each obstacle adds a few (M,)
-arrays and blocks of at most (K, 8192) floats, never an (M, K_r, K_o) array. The convex
-parts of a non-convex robot are rotated block by block, never cached.
+Memory, for M = N (T+1) poses: a polygon robot caches 2 floats per pose (cos and sin
+of its heading); each obstacle adds a few (M,) arrays and blocks of at most 8192
+floats per array, never an (M, K_r, K_o) array.
 """
 
 from __future__ import annotations
@@ -65,9 +66,9 @@ PART_PAIR_BUDGET = 2500
 
 class PosedRobot:
     """The robot's shape at sampled poses, with the per-pose work shared by every
-    obstacle (computed lazily, once): positions, and for a polygon its world-frame
-    vertices and rotated edge normals (and those of its hull, which the tests of a
-    non-convex one use).
+    obstacle (computed lazily, once): positions, and for a polygon the cos and sin of
+    every heading. ``vertices`` and ``edge_normals`` (world frame) are computed on
+    request; the collision tests do not use them.
 
     Parameters
     ----------
@@ -141,10 +142,9 @@ class PosedRobot:
         heading = self.poses[..., 2].reshape(-1)
         return np.stack([np.cos(heading), np.sin(heading)])
 
-    def _rotated(self, body: FloatArray, cos_sin: FloatArray | None = None) -> FloatArray:
-        """(2, K, M): body-frame vectors (K, 2) rotated by every heading (or by the
-        headings of ``cos_sin`` (2, M'), a subset of ``_cos_sin``)."""
-        c, s = self._cos_sin if cos_sin is None else cos_sin
+    def _rotated(self, body: FloatArray) -> FloatArray:
+        """(2, K, M): body-frame vectors (K, 2) rotated by every heading."""
+        c, s = self._cos_sin
         out = np.empty((2, body.shape[0], c.size))
         for k, (bx, by) in enumerate(body):  # K row passes, no (K, M) temporaries
             np.multiply(c, bx, out=out[0, k])
@@ -163,26 +163,6 @@ class PosedRobot:
     def _normals(self) -> FloatArray:
         """(2, K, M): the polygon's outward unit edge normals rotated by each heading."""
         return self._rotated(_polygon(self.shape).edge_normals)
-
-    @cached_property
-    def _hull_offsets(self) -> FloatArray:
-        """``_offsets`` of the convex hull (the polygon itself if convex)."""
-        hull = self.shape.hull
-        return self._offsets if hull is self.shape else self._rotated(_polygon(hull).vertices)
-
-    @cached_property
-    def _hull_normals(self) -> FloatArray:
-        """``_normals`` of the convex hull (the polygon itself if convex)."""
-        hull = self.shape.hull
-        return self._normals if hull is self.shape else self._rotated(_polygon(hull).edge_normals)
-
-    def _frame(self, part: Polygon, idx: NDArray[np.intp]) -> tuple[FloatArray, FloatArray]:
-        """(2, K, len(idx)) each: offsets and normals of a convex polygon of the robot
-        (its hull, cached, or a convex part, rotated here) at the poses ``idx``."""
-        if part is self.shape.hull:
-            return _pick(self._hull_offsets, idx), _pick(self._hull_normals, idx)
-        cos_sin = _pick(self._cos_sin, idx)
-        return self._rotated(part.vertices, cos_sin), self._rotated(part.edge_normals, cos_sin)
 
 
 @dataclass(frozen=True)
@@ -384,14 +364,15 @@ def _pair_meets(
         if isinstance(os, Circle):
             return px * px + py * py <= (rs.radius + os.radius) ** 2
         return _disc_meets_polygon(px, py, os, rs.radius)
+    # Only the headings' cos and sin are gathered (2 numbers per pose); every rotated
+    # vertex or normal is formed from them where it is used.
+    cos, sin = _pick(robot._cos_sin, idx)
     if isinstance(os, Circle):
         # The obstacle centre in the robot's body frame: R(-heading) (c - p), c - p = -r.
-        cos, sin = _pick(robot._cos_sin, idx)
         qx = -(cos * px + sin * py)
         qy = sin * px - cos * py
         return _disc_meets_polygon(qx, qy, rs, os.radius)
-    offsets, normals = robot._frame(rs, idx)
-    return _polygons_meet(rs, offsets, normals, px, py, os)
+    return _polygons_meet(rs, cos, sin, px, py, os)
 
 
 def sampled_collisions_fcl(
@@ -533,44 +514,98 @@ def _disc_meets_polygon(
 
 def _polygons_meet(
     robot_shape: Polygon,
-    offsets: FloatArray,
-    normals: FloatArray,
+    cos: FloatArray,
+    sin: FloatArray,
     rx: FloatArray,
     ry: FloatArray,
     obstacle: Polygon,
 ) -> BoolArray:
     """Separating-axis test of a convex robot polygon at the selected poses against the
-    obstacle polygon: ``offsets`` and ``normals`` (2, K_r, M) its vertices relative to
-    the robot origin and its edge normals, rotated by each heading; (rx, ry) (M,) the
-    robot origin relative to the obstacle centre.
+    obstacle polygon: ``cos, sin`` (M,) of the robot's headings; (rx, ry) (M,) the robot
+    origin relative to the obstacle centre.
 
     Two convex polygons are disjoint iff on some edge normal of either the projections
     are disjoint: max of one < min of the other. Equality (touching) is no separation.
     Everything is measured relative to the robot origin (robot axes) or the obstacle
-    centre (obstacle axes), so no projection carries a large world coordinate.
+    centre (obstacle axes), so no projection carries a large world coordinate. An axis
+    whose exact opposite is also an edge normal (a rectangle's) shares the projections
+    of its twin: the minimum along -n is minus the maximum along n, exactly.
     """
-    ox, oy = offsets  # (K_r, M): robot vertices - robot origin
-    nx, ny = normals  # (K_r, M): world-frame robot edge normals
-    w = obstacle.vertices  # obstacle vertices - obstacle centre (world axes)
-    wx, wy = w[:, 0, None], w[:, 1, None]
     separated = np.zeros(rx.shape, dtype=bool)
-    # Robot axis j: the robot's extent is max_i n_j.(R v_i) = max_i nb_j.v_i, the same
-    # for every heading (rotation keeps dot products); the obstacle's vertices relative
-    # to the robot origin are w_i - r.
-    robot_extent = np.max(robot_shape.vertices @ robot_shape.edge_normals.T, axis=0)
-    for j in range(nx.shape[0]):
-        lowest = np.min(nx[j] * wx + ny[j] * wy, axis=0)  # (K_o, M) -> (M,)
-        lowest -= nx[j] * rx + ny[j] * ry
-        separated |= lowest > robot_extent[j]
-    # Obstacle axis k (fixed): the robot's vertices relative to the obstacle centre are
-    # r + R v_i.
-    obstacle_normals = obstacle.edge_normals
-    obstacle_extent = np.max(w @ obstacle_normals.T, axis=0)
-    for (mx, my), extent in zip(obstacle_normals, obstacle_extent, strict=True):
-        lowest = np.min(mx * ox + my * oy, axis=0)  # (K_r, M) -> (M,)
-        lowest += mx * rx + my * ry
-        separated |= lowest > extent
+    proj, low, high, along = (np.empty(rx.shape) for _ in range(4))
+    # Robot axis j, world normal n = R nb_j: the robot's extent max_i n.(R v_i) =
+    # max_i nb_j.v_i is the same at every heading (rotation keeps dot products); the
+    # obstacle's vertices relative to the robot origin are w_i - r.
+    robot_extent = _extents(robot_shape)
+    w = obstacle.vertices  # obstacle vertices - obstacle centre (world axes)
+    for j, twin in _axes(robot_shape.edge_normals):
+        bx, by = robot_shape.edge_normals[j]
+        nx = cos * bx - sin * by
+        ny = sin * bx + cos * by
+        _project(nx, ny, w, proj, low, high if twin is not None else None)
+        np.multiply(nx, rx, out=along)
+        along += ny * ry  # n . r
+        separated |= low - along > robot_extent[j]
+        if twin is not None:  # along -n: min is -max, -n . r is -along
+            separated |= along - high > robot_extent[twin]
+    # Obstacle axis k, fixed normal m: the robot's vertices relative to the obstacle
+    # centre are r + R v_i, projected m.r + (R^T m).v_i.
+    obstacle_extent = _extents(obstacle)
+    v = robot_shape.vertices
+    for k, twin in _axes(obstacle.edge_normals):
+        mx, my = obstacle.edge_normals[k]
+        ax = cos * mx + sin * my  # R^T m
+        ay = cos * my - sin * mx
+        _project(ax, ay, v, proj, low, high if twin is not None else None)
+        np.multiply(rx, mx, out=along)
+        along += ry * my  # m . r
+        separated |= low + along > obstacle_extent[k]
+        if twin is not None:
+            separated |= -high - along > obstacle_extent[twin]
     return ~separated
+
+
+def _extents(polygon: Polygon) -> FloatArray:
+    """(K,): max over the vertices of their projection on each edge normal (body frame)."""
+    return np.max(polygon.vertices @ polygon.edge_normals.T, axis=0)
+
+
+def _axes(normals: FloatArray) -> list[tuple[int, int | None]]:
+    """Separating axes to test: (k, twin) with ``twin`` the index of the normal exactly
+    opposite to normal k (tested from the same projections), or None; each normal once."""
+    out: list[tuple[int, int | None]] = []
+    done: set[int] = set()
+    for k, n in enumerate(normals):
+        if k in done:
+            continue
+        opposite = np.flatnonzero(np.all(normals == -n, axis=1))
+        twin = next((int(t) for t in opposite if t not in done and t != k), None)
+        done.update([k] if twin is None else [k, twin])
+        out.append((k, twin))
+    return out
+
+
+def _project(
+    dx: FloatArray,
+    dy: FloatArray,
+    points: FloatArray,
+    proj: FloatArray,
+    low: FloatArray,
+    high: FloatArray | None,
+) -> None:
+    """``low`` (and ``high``) (M,): min (max) over ``points`` (K, 2) of their projection
+    on the directions (dx, dy) (M,); ``proj`` a scratch array."""
+    for k, (x, y) in enumerate(points):
+        np.multiply(dx, x, out=proj)
+        proj += dy * y
+        if k == 0:
+            low[...] = proj
+            if high is not None:
+                high[...] = proj
+        else:
+            np.minimum(low, proj, out=low)
+            if high is not None:
+                np.maximum(high, proj, out=high)
 
 
 __all__ = [

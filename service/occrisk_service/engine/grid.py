@@ -2,17 +2,23 @@
 
 Grid model
 ----------
-A grid has origin ``(ox, oy)`` (m), resolution ``h`` (m), ``width`` columns and
-``height`` rows. As in ROS ``nav_msgs/OccupancyGrid`` the cells are stored row-major:
-flat index ``c = j * width + i`` is the closed square
+A grid has origin ``o = (ox, oy)`` (m), yaw ``phi`` (rad), resolution ``h`` (m),
+``width`` columns and ``height`` rows. As in ROS ``nav_msgs/OccupancyGrid`` the cells
+are stored row-major: flat index ``c = j * width + i`` is the closed square
 
-    [ox + i*h, ox + (i+1)*h] x [oy + j*h, oy + (j+1)*h].
+    o + R(phi) ([i*h, (i+1)*h] x [j*h, (j+1)*h])
 
+(with ``phi = 0`` the axis-aligned ``[ox + i*h, ox + (i+1)*h] x [oy + j*h, oy + (j+1)*h]``).
 Each cell is occupied with probability ``p_c``, independently of every other cell.
-The grid is axis-aligned (a rotated ROS map origin is not supported). **Outside the
-grid nothing is known to be occupied: cells beyond its extent have p = 0** and never
-contribute to a collision. Callers who want "unknown outside" must pad the grid with
-cells carrying their prior.
+**Outside the grid nothing is known to be occupied: cells beyond its extent have p = 0**
+and never contribute to a collision. Callers who want "unknown outside" must pad the
+grid with cells carrying their prior.
+
+A rotated grid is handled exactly: every function first expresses the poses in the
+grid's frame (positions rotated by ``-phi`` about ``o``, headings less ``phi``; for a
+Gaussian belief the mean so, and the covariance ``J Sigma J^T`` with ``J = R(-phi)``
+on the position block), a rigid motion that preserves every overlap, and then works
+with the axis-aligned cells below. With ``phi = 0`` nothing is transformed.
 
 Collision convention
 --------------------
@@ -37,6 +43,12 @@ Candidate cells come from the footprint's axis-aligned bounding box at each pose
 window of ``m x m`` cells with ``m = floor(D / h) + 2`` (D = circle diameter or the
 polygon's largest vertex-to-vertex distance, which bounds the box side at every
 heading), so the number of candidates ``K = m * m`` is fixed per footprint and grid.
+The probabilities only need the candidates with ``p > 0``: the summed-area table of
+the cells with ``p > 0`` settles poses whose window holds none in O(1); where they are
+sparse it counts them per window row (two reads per row), and only the cells with
+``p > 0`` of the rows that hold one get the exact test (and, in the Monte Carlo, a
+uniform), so the work per pose follows the possibly occupied cells near it, not the
+window's size; dense windows (over 1/8 possibly occupied) are tested whole.
 
 Probabilities
 -------------
@@ -51,9 +63,9 @@ Probabilities
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import lru_cache, partial
 from typing import Any
 
 import numpy as np
@@ -107,6 +119,14 @@ MC_METHOD = "splitmix64_cells_drawn_once_per_sample"
 # Pose-candidate pairs per chunk: temporaries stay at about 0.5 MB per float array (a size
 # that measured fastest, cache-resident), whatever N is.
 _CHUNK_ELEMENTS = 1 << 16
+# Candidate cells (poses x window) per chunk of the tests of cells with p > 0: a few
+# (n, m) arrays per chunk, and the rows they read, at most n m^3 / 8 cells (windows
+# denser than that are tested in blocks of _CHUNK_ELEMENTS). Large chunks keep the
+# per-chunk overhead of sparse maps small.
+_OCCUPIED_CHUNK_ELEMENTS = 1 << 20
+# A window with more than 1/_DENSE_WINDOW of its cells possibly occupied is tested whole:
+# a test per pose-cell pair costs ~4-10x a cell of the whole-window test (measured).
+_DENSE_WINDOW = 8
 # Sampled poses per chunk of steps in p_collision_gaussian.
 _GAUSSIAN_CHUNK_POSES = 1 << 18
 
@@ -116,12 +136,13 @@ _GAUSSIAN_CHUNK_POSES = 1 << 18
 
 @dataclass(frozen=True, eq=False)
 class OccupancyGrid:
-    """Axis-aligned occupancy grid of independent Bernoulli cells.
+    """Occupancy grid of independent Bernoulli cells, optionally rotated.
 
     Parameters
     ----------
     origin : array (2,)
-        World coordinates (m) of the lower-left corner of cell (i=0, j=0).
+        World coordinates (m) of the lower-left corner of cell (i=0, j=0): the origin
+        of the grid's frame.
     resolution : float
         Cell side h (m), finite and > 0.
     width, height : int
@@ -130,11 +151,17 @@ class OccupancyGrid:
         Occupancy probability of each cell in [0, 1]. A flat array is row-major as in
         ROS: ``probabilities[j * width + i]`` is column i, row j. Stored as
         ``(height, width)``, read-only.
+    yaw : float, optional
+        Rotation (rad) of the grid's frame about ``origin``, counter-clockwise from the
+        world x axis (the ROS map origin's yaw); default 0. Columns run along the
+        grid's x axis ``(cos yaw, sin yaw)``, rows along ``(-sin yaw, cos yaw)``.
 
     Attributes
     ----------
     log_survival : array (height, width)
         ``log1p(-p)``; ``-inf`` where p = 1 (the cell is certainly occupied).
+    possibly_occupied : bool
+        Whether some cell has p > 0 (else every collision probability is exactly 0).
 
     Raises
     ------
@@ -151,10 +178,12 @@ class OccupancyGrid:
     width: int
     height: int
     probabilities: FloatArray
+    yaw: float = 0.0
     log_survival: FloatArray = field(init=False, repr=False)
     _p_pad: FloatArray = field(init=False, repr=False)
     _log_pad: FloatArray = field(init=False, repr=False)
     _occupied_sum: NDArray[np.int32] = field(init=False, repr=False)
+    _rotation: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         origin = _as_float_array(self.origin, ("origin",)).copy()  # never freeze the caller's
@@ -168,6 +197,7 @@ class OccupancyGrid:
             raise InvalidInputError("resolution must be a finite number > 0 (m)", ("resolution",))
         width = _positive_int(self.width, ("width",))
         height = _positive_int(self.height, ("height",))
+        yaw = _finite_float(self.yaw, ("yaw",))
         p = _as_float_array(self.probabilities, ("probabilities",))
         if p.shape == (width * height,):
             p = p.reshape(height, width)
@@ -194,6 +224,11 @@ class OccupancyGrid:
         object.__setattr__(self, "resolution", h)
         object.__setattr__(self, "width", width)
         object.__setattr__(self, "height", height)
+        object.__setattr__(self, "yaw", yaw)
+        # R(-yaw): world offsets from the origin to grid-frame offsets.
+        rotation = np.array([[np.cos(yaw), np.sin(yaw)], [-np.sin(yaw), np.cos(yaw)]])
+        rotation.setflags(write=False)
+        object.__setattr__(self, "_rotation", rotation)
         object.__setattr__(self, "probabilities", p)
         object.__setattr__(self, "log_survival", log_s)
         object.__setattr__(self, "_p_pad", p_pad)
@@ -214,11 +249,13 @@ class OccupancyGrid:
         height: int,
         data: ArrayLike,
         unknown_prior: float,
+        yaw: float = 0.0,
     ) -> OccupancyGrid:
         """Build a grid from ROS ``nav_msgs/OccupancyGrid`` int8 data.
 
         ``data`` is the flat row-major (width*height,) array of occupancy in percent
-        (0..100) with -1 for unknown; see :func:`probabilities_from_ros`.
+        (0..100) with -1 for unknown; see :func:`probabilities_from_ros`. ``origin``
+        (2,) and ``yaw`` (rad) are the map origin's position and yaw.
         """
         return cls(
             np.asarray(origin, dtype=float),
@@ -226,6 +263,7 @@ class OccupancyGrid:
             width,
             height,
             probabilities_from_ros(data, unknown_prior),
+            yaw,
         )
 
     @property
@@ -233,14 +271,41 @@ class OccupancyGrid:
         """Number of cells, ``width * height``."""
         return self.width * self.height
 
+    @property
+    def possibly_occupied(self) -> bool:
+        """Whether some cell has p > 0 (O(1): the summed-area table's total)."""
+        return bool(self._occupied_sum[-1, -1] > 0)
+
     def cell_bounds(self, cells: ArrayLike) -> FloatArray:
-        """Closed bounds ``[xmin, ymin, xmax, ymax]`` (M, 4) (m) of flat cell indices (M,)."""
+        """Closed bounds ``[xmin, ymin, xmax, ymax]`` (M, 4) (m) of flat cell indices (M,)
+        in the grid's frame translated to ``origin`` (its axes are the grid's): world
+        coordinates when ``yaw`` = 0. :meth:`cell_corners` gives world corners."""
         c = np.asarray(cells, dtype=np.int64)
         i, j = c % self.width, c // self.width
         h = self.resolution
         x0 = self.origin[0] + i * h
         y0 = self.origin[1] + j * h
         return np.stack([x0, y0, self.origin[0] + (i + 1) * h, self.origin[1] + (j + 1) * h], -1)
+
+    def cell_corners(self, cells: ArrayLike) -> FloatArray:
+        """World coordinates (M, 4, 2) (m) of the corners of flat cell indices (M,),
+        counter-clockwise from the corner nearest the grid's origin."""
+        x0, y0, x1, y1 = np.moveaxis(self.cell_bounds(cells), -1, 0)
+        local = np.stack([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])  # (4, 2, M)
+        local = np.moveaxis(local, -1, 0) - self.origin  # (M, 4, 2) grid-frame offsets
+        return self.origin + local @ self._rotation  # R(yaw) v = v @ R(-yaw)
+
+    def _grid_frame(self, poses: FloatArray) -> FloatArray:
+        """Poses (..., 3) (x, y, heading) in the frame the cells are axis-aligned in:
+        positions rotated by -yaw about ``origin``, headings less yaw (a rigid motion,
+        so every overlap is unchanged). The poses themselves when yaw = 0."""
+        if self.yaw == 0.0:
+            return poses
+        out = np.empty_like(poses)
+        offset = poses[..., :2] - self.origin
+        out[..., :2] = self.origin + offset @ self._rotation.T
+        out[..., 2] = poses[..., 2] - self.yaw
+        return out
 
 
 def probabilities_from_ros(data: ArrayLike, unknown_prior: float) -> FloatArray:
@@ -357,108 +422,205 @@ def _window_start(low: FloatArray, origin: float, h: float, n_cells: int, m: int
     return np.clip(k, -m - 1, n_cells + 1).astype(np.int64)
 
 
-def _overlap_chunk(
-    grid: OccupancyGrid, fp: _Footprint, pos: FloatArray, hd: FloatArray
-) -> IntArray:
-    """Flat overlapped-cell indices (n, m*m), -1 padded, for poses (n, 2) + (n,)."""
-    h = grid.resolution
-    ox, oy = float(grid.origin[0]), float(grid.origin[1])
-    m = fp.m
-    ar = np.arange(m, dtype=np.int64)
+@dataclass(frozen=True, eq=False)
+class _PoseFrame:
+    """The per-pose data of the footprint-cell tests for a chunk of n poses (grid frame).
+
+    ``i0, j0`` (n,) are the first column and row of each pose's candidate window. Every
+    float array has the pose axis last, so that ``map`` can gather poses (sparse tests)
+    or add broadcasting axes (dense windows): ``px, py`` the positions; per convex part
+    ``(xlo, xhi, ylo, yhi, nx, ny)``, the part's bounding box relative to the pose (n,)
+    each and its rotated outward edge normals (E, n) each.
+    """
+
+    i0: IntArray
+    j0: IntArray
+    px: FloatArray
+    py: FloatArray
+    parts: tuple[tuple[FloatArray, ...], ...]
+
+    def map(self, f: Callable[[FloatArray], FloatArray]) -> _PoseFrame:
+        """The same frame with ``f`` applied to every float array (not i0, j0)."""
+        parts = tuple(tuple(f(a) for a in part) for part in self.parts)
+        return _PoseFrame(self.i0, self.j0, f(self.px), f(self.py), parts)
+
+    def take(self, idx: IntArray) -> _PoseFrame:
+        """The frame of the poses ``idx``."""
+        picked = self.map(partial(_pick_poses, idx=idx))
+        return _PoseFrame(self.i0[idx], self.j0[idx], picked.px, picked.py, picked.parts)
+
+
+def _pose_frame(grid: OccupancyGrid, fp: _Footprint, pos: FloatArray, hd: FloatArray) -> _PoseFrame:
+    """:class:`_PoseFrame` of poses (n, 2) + (n,), in the grid frame."""
+    h, m = grid.resolution, fp.m
     px, py = pos[:, 0], pos[:, 1]
+    parts: list[tuple[FloatArray, ...]] = []
     if fp.polygon is None:
-        r = fp.radius
-        xlo, ylo = px - r, py - r
+        xlo, ylo = px - fp.radius, py - fp.radius
     else:
         verts = posed_vertices(fp.polygon, pos, hd)  # (n, V, 2)
         xlo, ylo = verts[..., 0].min(axis=1), verts[..., 1].min(axis=1)
-        xhi, yhi = verts[..., 0].max(axis=1), verts[..., 1].max(axis=1)
-    i = _window_start(xlo, ox, h, grid.width, m)[:, None] + ar  # (n, m)
-    j = _window_start(ylo, oy, h, grid.height, m)[:, None] + ar  # (n, m)
-    # Cell bounds relative to the pose (m).
-    bx0 = ox + i * h - px[:, None]
-    bx1 = ox + (i + 1) * h - px[:, None]
-    by0 = oy + j * h - py[:, None]
-    by1 = oy + (j + 1) * h - py[:, None]
-    in_i = (i >= 0) & (i < grid.width)  # cells outside the grid have p = 0: drop them
-    in_j = (j >= 0) & (j < grid.height)
-    hit: BoolArray | None = None
-    if fp.polygon is None:
-        # Squared distance from the centre to [bx0, bx1] (inf outside the grid).
-        dx2 = np.where(in_i, np.maximum(np.maximum(bx0, -bx1), 0.0) ** 2, np.inf)
-        dy2 = np.where(in_j, np.maximum(np.maximum(by0, -by1), 0.0) ** 2, np.inf)
-        hit = dy2[:, :, None] + dx2[:, None, :] <= fp.radius**2  # (n, mj, mi)
-    else:
-        # A footprint overlaps a cell iff one of its convex parts does (the polygon
-        # itself if convex, so then this loop runs once, on the vertices posed above).
-        c, s = np.cos(hd)[:, None], np.sin(hd)[:, None]
-        proj = np.empty((len(pos), m, m))
-        ok = np.empty((len(pos), m, m), dtype=bool)
+        c, s = np.cos(hd), np.sin(hd)
         for part in fp.parts:
-            if part.polygon is not fp.polygon:
-                pv = posed_vertices(part.polygon, pos, hd)
-                xlo, ylo = pv[..., 0].min(axis=1), pv[..., 1].min(axis=1)
-                xhi, yhi = pv[..., 0].max(axis=1), pv[..., 1].max(axis=1)
-            # Box edges (both sides of each box axis).
-            okx = in_i & (bx0 <= (xhi - px)[:, None]) & (bx1 >= (xlo - px)[:, None])
-            oky = in_j & (by0 <= (yhi - py)[:, None]) & (by1 >= (ylo - py)[:, None])
-            part_hit = oky[:, :, None] & okx[:, None, :]
-            # Polygon edges: separated iff the box lies strictly outside the edge line,
-            # i.e. min over box corners of (corner - pose) . n_k > support_k
-            # (rotation-invariant).
-            nbx, nby = part.normals[:, 0], part.normals[:, 1]
-            nx = c * nbx - s * nby  # (n, E)
-            ny = s * nbx + c * nby
-            for k in range(len(part.support)):  # E edges; each an (n, m, m) outer sum
-                ax = np.minimum(bx0 * nx[:, k, None], bx1 * nx[:, k, None])
-                ay = np.minimum(by0 * ny[:, k, None], by1 * ny[:, k, None])
-                np.add(ay[:, :, None], ax[:, None, :], out=proj)
-                np.less_equal(proj, part.support[k], out=ok)
-                part_hit &= ok
-            hit = part_hit if hit is None else hit | part_hit
-        assert hit is not None
+            # The polygon itself if convex: its vertices are posed above.
+            pv = verts if part.polygon is fp.polygon else posed_vertices(part.polygon, pos, hd)
+            nbx, nby = part.normals[:, 0, None], part.normals[:, 1, None]
+            parts.append(
+                (
+                    pv[..., 0].min(axis=1) - px,
+                    pv[..., 0].max(axis=1) - px,
+                    pv[..., 1].min(axis=1) - py,
+                    pv[..., 1].max(axis=1) - py,
+                    c * nbx - s * nby,  # (E, n)
+                    s * nbx + c * nby,
+                )
+            )
+    i0 = _window_start(xlo, float(grid.origin[0]), h, grid.width, m)
+    j0 = _window_start(ylo, float(grid.origin[1]), h, grid.height, m)
+    return _PoseFrame(i0, j0, px, py, tuple(parts))
+
+
+def _cell_hits(
+    grid: OccupancyGrid, fp: _Footprint, frame: _PoseFrame, i: IntArray, j: IntArray
+) -> BoolArray:
+    """Whether the footprint at each pose of ``frame`` meets the closed cell (i, j);
+    all arrays broadcast together (dense windows or gathered pose-cell pairs)."""
+    h = grid.resolution
+    ox, oy = float(grid.origin[0]), float(grid.origin[1])
+    # Cell bounds relative to the pose (m).
+    bx0 = ox + i * h - frame.px
+    bx1 = ox + (i + 1) * h - frame.px
+    by0 = oy + j * h - frame.py
+    by1 = oy + (j + 1) * h - frame.py
+    if fp.polygon is None:
+        # Squared distance from the centre to the box.
+        dx2 = np.maximum(np.maximum(bx0, -bx1), 0.0) ** 2
+        dy2 = np.maximum(np.maximum(by0, -by1), 0.0) ** 2
+        return np.asarray(dy2 + dx2 <= fp.radius**2)
+    # A footprint overlaps a cell iff one of its convex parts does.
+    hit: BoolArray | None = None
+    for part, (xlo, xhi, ylo, yhi, nx, ny) in zip(fp.parts, frame.parts, strict=True):
+        # Box edges (both sides of each box axis).
+        part_hit = ((by0 <= yhi) & (by1 >= ylo)) & ((bx0 <= xhi) & (bx1 >= xlo))
+        # Polygon edges: separated iff the box lies strictly outside the edge line, i.e.
+        # min over box corners of (corner - pose) . n_k > support_k (rotation-invariant).
+        for k, support in enumerate(part.support):
+            ax = np.minimum(bx0 * nx[k], bx1 * nx[k])
+            ay = np.minimum(by0 * ny[k], by1 * ny[k])
+            part_hit &= ay + ax <= support
+        hit = part_hit if hit is None else hit | part_hit
+    assert hit is not None
+    return hit
+
+
+def _overlap_chunk(
+    grid: OccupancyGrid, fp: _Footprint, pos: FloatArray, hd: FloatArray
+) -> IntArray:
+    """Flat overlapped-cell indices (n, m*m), -1 padded, for poses (n, 2) + (n,) in the
+    grid frame: every candidate of the window tested."""
+    return _window_cells(grid, fp, _pose_frame(grid, fp, pos, hd))
+
+
+def _window_cells(grid: OccupancyGrid, fp: _Footprint, frame: _PoseFrame) -> IntArray:
+    """:func:`_overlap_chunk` of the poses of a frame."""
+    m = fp.m
+    ar = np.arange(m, dtype=np.int64)
+    i = frame.i0[:, None] + ar  # (n, m)
+    j = frame.j0[:, None] + ar  # (n, m)
+    # Poses (n, 1, 1), columns (n, 1, m), rows (n, m, 1): the tests of the m x m window
+    # are outer sums of per-row and per-column terms.
+    hit = _cell_hits(
+        grid, fp, frame.map(lambda a: a[..., None, None]), i[:, None, :], j[:, :, None]
+    )
+    # Cells outside the grid have p = 0: drop them.
+    hit &= ((i >= 0) & (i < grid.width))[:, None, :] & ((j >= 0) & (j < grid.height))[:, :, None]
     flat = (j * grid.width)[:, :, None] + i[:, None, :]
-    return np.where(hit, flat, -1).reshape(len(pos), m * m)
+    return np.where(hit, flat, -1).reshape(len(i), m * m)
 
 
 def _chunk_size(fp: _Footprint) -> int:
     return max(1, _CHUNK_ELEMENTS // (fp.m * fp.m))
 
 
-Rows = slice | IntArray
-
-
 def _iter_overlap(
-    grid: OccupancyGrid, fp: _Footprint, poses: FloatArray, *, occupied_only: bool = False
-) -> Iterator[tuple[Rows, IntArray]]:
-    """Yield ``(rows, cells (len(rows), K))`` over chunks of poses (N, 3).
-
-    With ``occupied_only`` the poses whose footprint cannot reach a cell with p > 0
-    are left out (their collision probability is exactly 0): ``rows`` then indexes
-    the poses that remain.
-    """
+    grid: OccupancyGrid, fp: _Footprint, poses: FloatArray
+) -> Iterator[tuple[slice, IntArray]]:
+    """Yield ``(rows, cells (len(rows), K))`` over chunks of poses (N, 3), grid frame."""
     step = _chunk_size(fp)
-    if occupied_only:
-        near = np.flatnonzero(_reaches_occupied(grid, fp, poses))
-        for start in range(0, near.size, step):
-            rows = near[start : start + step]
-            yield rows, _overlap_chunk(grid, fp, poses[rows, :2], poses[rows, 2])
-        return
     for start in range(0, len(poses), step):
         sl = slice(start, min(start + step, len(poses)))
         chunk = poses[sl]
         yield sl, _overlap_chunk(grid, fp, chunk[:, :2], chunk[:, 2])
 
 
-def _row_indices(rows: Rows) -> IntArray:
-    if isinstance(rows, slice):
-        return np.arange(rows.start, rows.stop, dtype=np.int64)
-    return rows
+def _iter_occupied(
+    grid: OccupancyGrid, fp: _Footprint, poses: FloatArray
+) -> Iterator[tuple[IntArray, IntArray | None, IntArray]]:
+    """The overlapped cells with p > 0, over groups of poses (N, 3) in the grid frame.
+
+    Yields ``(rows, pose, cells)``, ``rows`` the pose indices of a group, in one of two
+    layouts: pose-cell pairs, ``pose`` the pair's pose (an index into ``rows``) and
+    ``cells`` its flat cell, ordered by pose, then cell (a pose without pairs meets no
+    cell with p > 0); or whole windows, ``pose`` None and ``cells`` (len(rows), m*m) as
+    :func:`_window_cells` (-1 padded; cells with p = 0 may appear).
+
+    The summed-area table settles the poses whose window holds no cell with p > 0,
+    then counts such cells in each window row (two reads per row). Where they are
+    sparse (at most 1/:data:`_DENSE_WINDOW` of the window), only the rows holding one
+    are read and only their cells with p > 0 get the exact test: work in proportion to
+    the possibly occupied cells near the pose, not to the window. Dense windows are
+    tested whole (:func:`_window_cells`: outer sums of per-row and per-column terms,
+    cheaper per cell than a test per pair).
+    """
+    # A polygon poses its vertices to find its windows: first settle the poses far from
+    # any possibly occupied cell in O(1) each. A circle's window costs no more.
+    if fp.polygon is None:
+        near = np.arange(len(poses))
+    else:
+        near = np.flatnonzero(_reaches_occupied(grid, fp, poses))
+    m = fp.m
+    ar = np.arange(m, dtype=np.int64)
+    width, height = grid.width, grid.height
+    s = grid._occupied_sum.ravel()  # flat reads (np.take) are faster than 2-D indexing
+    step = max(1, _OCCUPIED_CHUNK_ELEMENTS // (m * m))
+    for start in range(0, near.size, step):
+        rows = near[start : start + step]
+        frame = _pose_frame(grid, fp, poses[rows, :2], poses[rows, 2])
+        # Possibly occupied cells of each window and of its rows: differences of the
+        # summed-area table over the window's columns (clipped to the grid).
+        ia = np.clip(frame.i0, 0, width)
+        ib = np.clip(frame.i0 + m, 0, width)
+        ja = np.clip(frame.j0, 0, height) * (width + 1)
+        jb = np.clip(frame.j0 + m, 0, height) * (width + 1)
+        total = s.take(jb + ib) - s.take(ja + ib) - s.take(jb + ia) + s.take(ja + ia)
+        dense = total * _DENSE_WINDOW > m * m
+        if dense.any():
+            group = np.flatnonzero(dense)
+            for part in range(0, group.size, _chunk_size(fp)):  # cache-sized blocks
+                sub = group[part : part + _chunk_size(fp)]
+                yield rows[sub], None, _window_cells(grid, fp, frame.take(sub))
+        group = np.flatnonzero((total > 0) & ~dense)  # windows without one: no pair
+        frame, rows, ia, ib = frame.take(group), rows[group], ia[group], ib[group]
+        jj = np.clip(frame.j0[:, None] + np.arange(m + 1), 0, height) * (width + 1)
+        below = s.take(jj + ib[:, None]) - s.take(jj + ia[:, None])  # in the rows below jj
+        pose_r, row_r = np.nonzero(below[:, 1:] != below[:, :-1])
+        j = frame.j0[pose_r] + row_r  # inside the grid: the row holds a cell
+        i = frame.i0[pose_r, None] + ar  # (R, m)
+        flat = np.where((i >= 0) & (i < width), j[:, None] * width + i, -1)
+        r, col = np.nonzero(grid._p_pad[flat] > 0)  # index -1 reads p = 0
+        pose = pose_r[r]
+        hit = _cell_hits(grid, fp, frame.take(pose), i[r, col], j[r])
+        yield rows, pose[hit], flat[r, col][hit]
+
+
+def _pick_poses(a: FloatArray, idx: IntArray) -> FloatArray:
+    """The poses ``idx`` of a per-pose array (pose axis last)."""
+    return a[..., idx]
 
 
 def _reaches_occupied(grid: OccupancyGrid, fp: _Footprint, poses: FloatArray) -> BoolArray:
-    """Whether the square of half-side ``fp.reach`` about each pose (it holds the
-    footprint at any heading) meets a cell with p > 0: a superset of the poses that
+    """Whether the square of half-side ``fp.reach`` about each pose (grid frame; it holds
+    the footprint at any heading) meets a cell with p > 0: a superset of the poses that
     overlap one, from the summed-area table in O(1) per pose."""
     h = grid.resolution
     ranges = []
@@ -470,8 +632,10 @@ def _reaches_occupied(grid: OccupancyGrid, fp: _Footprint, poses: FloatArray) ->
         last = np.clip(np.floor(high) + 2, 0, cells).astype(np.int64)  # exclusive
         ranges.append((first, last))
     (i0, i1), (j0, j1) = ranges
-    s = grid._occupied_sum
-    count = s[j1, i1] - s[j0, i1] - s[j1, i0] + s[j0, i0]
+    s = grid._occupied_sum.ravel()
+    j0 *= grid.width + 1
+    j1 *= grid.width + 1
+    count = s.take(j1 + i1) - s.take(j0 + i1) - s.take(j1 + i0) + s.take(j0 + i0)
     return count > 0
 
 
@@ -496,7 +660,7 @@ def overlapped_cells(grid: OccupancyGrid, shape: Shape, poses: ArrayLike) -> Int
         candidate window's row-major order (ascending for in-grid cells).
     """
     _check_shape(shape)
-    p = _poses(poses, ("poses",), ndim=2)
+    p = grid._grid_frame(_poses(poses, ("poses",), ndim=2))
     fp = _footprint(shape, grid.resolution)
     out = np.empty((len(p), fp.m * fp.m), dtype=np.int64)
     for sl, cells in _iter_overlap(grid, fp, p):
@@ -524,14 +688,20 @@ def p_collision_given_pose(grid: OccupancyGrid, shape: Shape, poses: ArrayLike) 
         over the set O(x) of cells overlapped at x (exact; 1 if any overlapped p_c = 1).
     """
     _check_shape(shape)
-    p = _poses(poses, ("poses",), ndim=2)
+    p = grid._grid_frame(_poses(poses, ("poses",), ndim=2))
     return _p_given_pose(grid, _footprint(shape, grid.resolution), p)
 
 
 def _p_given_pose(grid: OccupancyGrid, fp: _Footprint, poses: FloatArray) -> FloatArray:
+    """P(collision | x) at poses (N, 3) in the grid frame."""
     out = np.zeros(len(poses))
-    for rows, cells in _iter_overlap(grid, fp, poses, occupied_only=True):
-        out[rows] = 0.0 - np.expm1(grid._log_pad[cells].sum(axis=1))
+    for rows, pose, cells in _iter_occupied(grid, fp, poses):
+        # -inf (a certain cell) sums to -inf: P = 1. Padding (-1) reads log = 0.
+        if pose is None:
+            log_survival = grid._log_pad[cells].sum(axis=1)
+        else:
+            log_survival = np.bincount(pose, weights=grid._log_pad[cells], minlength=rows.size)
+        out[rows] = 0.0 - np.expm1(log_survival)
     return out
 
 
@@ -554,7 +724,7 @@ def p_collision_given_path(grid: OccupancyGrid, shape: Shape, poses: ArrayLike) 
         only, not between them.
     """
     _check_shape(shape)
-    p = _poses(poses, ("poses",), ndim=3)
+    p = grid._grid_frame(_poses(poses, ("poses",), ndim=3))
     n, t1 = p.shape[:2]
     fp = _footprint(shape, grid.resolution)
     k = fp.m * fp.m
@@ -671,7 +841,14 @@ def p_collision_gaussian(
     else:
         hd = np.zeros(t)
     fp = _footprint(shape, grid.resolution)
-    pose_mean = np.column_stack([mu, hd]) if d == 2 else mu
+    pose_mean = grid._grid_frame(np.column_stack([mu, hd]) if d == 2 else mu)
+    if grid.yaw != 0.0:
+        # The belief in the grid's frame: x' = o + R(-yaw)(x - o), heading' = heading -
+        # yaw, so cov' = J cov J^T with J = R(-yaw) on the position block (exact).
+        jac = np.eye(d)
+        jac[:2, :2] = grid._rotation
+        sigma = jac @ sigma @ jac.T
+        sigma = 0.5 * (sigma + sigma.transpose(0, 2, 1))
     out = _p_given_pose(grid, fp, pose_mean)  # exact where cov_t = 0
     spread = np.flatnonzero(sigma.any(axis=(1, 2)))
     if spread.size == 0:
@@ -774,7 +951,7 @@ def sample_grid_collisions(
         ``sqrt(P(1-P)/N)``; report a Wilson interval.
     """
     _check_shape(shape)
-    p = _poses(poses, ("poses",), ndim=3)
+    p = grid._grid_frame(_poses(poses, ("poses",), ndim=3))
     key = _seed_key(_seed(seed))
     if isinstance(first_sample, bool) or not isinstance(first_sample, int) or first_sample < 0:
         raise InvalidInputError("first_sample must be an integer >= 0", ("first_sample",))
@@ -782,10 +959,20 @@ def sample_grid_collisions(
     flat = p.reshape(n * t1, 3)
     fp = _footprint(shape, grid.resolution)
     out = np.zeros(n * t1, dtype=bool)
-    for rows, cells in _iter_overlap(grid, fp, flat, occupied_only=True):
-        sample = first_sample + _row_indices(rows)[:, None] // t1
-        # Padding (-1) reads p = 0 and is never occupied; p = 1 is always (u < 1).
-        out[rows] = (_uniforms(key, sample, cells) < grid._p_pad[cells]).any(axis=1)
+    for rows, pose, cells in _iter_occupied(grid, fp, flat):
+        if pose is None:  # whole windows; padding (-1) reads p = 0, never occupied
+            sample = first_sample + rows[:, None] // t1
+            out[rows] = (_uniforms(key, sample, cells) < grid._p_pad[cells]).any(axis=1)
+            continue
+        # Pairs have p > 0 (p = 0 is never occupied: u >= 0), and only those with p < 1
+        # need their uniform (u < 1 = p always): the same indicators as drawing every
+        # overlapped cell.
+        p = grid._p_pad[cells]
+        occupied = p >= 1.0
+        draw = np.flatnonzero(~occupied)
+        sample = first_sample + rows[pose[draw]] // t1
+        occupied[draw] = _uniforms(key, sample, cells[draw]) < p[draw]
+        out[rows[pose[occupied]]] = True
     return out.reshape(n, t1)
 
 

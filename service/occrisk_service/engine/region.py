@@ -76,7 +76,12 @@ from .gaussian import as_planar_gaussians
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 
-__all__ = ["minkowski_sum", "p_convex_polygon", "p_rounded_polygon_bounds"]
+__all__ = [
+    "minkowski_sum",
+    "p_convex_polygon",
+    "p_rounded_polygon_bound",
+    "p_rounded_polygon_bounds",
+]
 
 # Polygon checks (scale-relative: lengths have arbitrary units).
 _DENT_TOL = 1e-12  # a vertex may lie this far (x polygon size) outside its neighbours' chord
@@ -95,10 +100,10 @@ _T_CUT = 40.0  # |t| beyond this carries < phi(40) ~ 1e-348
 # Crossings of the levels kept per state: two per level for a convex polygon, plus
 # slack for dents within _DENT_TOL.
 _CROSS_CAP = 2 * _LEVELS.size + 4
-# Gauss-Legendre rules (8, 12, 20 nodes) and the largest variation rate of the
+# Gauss-Legendre rules (4, 6, 8, 12, 20 nodes) and the largest variation rate of the
 # integrand over a piece that each takes (see _integrate).
-_GL_RULES = [np.polynomial.legendre.leggauss(n) for n in (8, 12, 20)]
-_GL_TIER_RATE = np.array([1.0, 4.0])
+_GL_RULES = [np.polynomial.legendre.leggauss(n) for n in (4, 6, 8, 12, 20)]
+_GL_TIER_RATE = np.array([0.05, 0.3, 1.0, 4.0])
 _GL_MAX_NODES = 20
 _CHUNK_NODES = 1 << 18  # quadrature nodes per chunk of states (bounds memory)
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
@@ -251,6 +256,59 @@ def p_rounded_polygon_bounds(
         As :func:`p_convex_polygon`, and if ``radius`` is negative or not finite,
         or ``segments`` is not an integer >= 8.
     """
+    m, s, v, r, n_seg = _rounded_inputs(mean, cov, vertices, radius, segments)
+    if r == 0.0:
+        p = _p_polygon(m, s, v)
+        return p, p.copy()
+    lower = _rounded_side(m, s, v, r, n_seg, "lower")
+    upper = _rounded_side(m, s, v, r, n_seg, "upper")
+    # Both carry rounding errors of ~1e-16; keep the pair ordered.
+    return lower, np.maximum(upper, lower)
+
+
+def p_rounded_polygon_bound(
+    mean: ArrayLike,
+    cov: ArrayLike,
+    vertices: ArrayLike,
+    radius: float,
+    side: str,
+    segments: int = 64,
+) -> FloatArray:
+    """One of the two bounds of :func:`p_rounded_polygon_bounds`, at half the work.
+
+    Parameters
+    ----------
+    mean, cov, vertices, radius, segments
+        As :func:`p_rounded_polygon_bounds`.
+    side : {"lower", "upper"}
+        Which bound: the integral over ``Q ⊕ I`` (inscribed polygon) or over ``Q ⊕ C``
+        (circumscribed).
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        That bound, equal to the corresponding array of
+        :func:`p_rounded_polygon_bounds` (bit for bit, except that the latter raises
+        its upper bound to the lower where rounding puts it ~1e-16 below).
+
+    Raises
+    ------
+    InvalidInputError
+        As :func:`p_rounded_polygon_bounds`, and ``("side",)`` if ``side`` is not
+        "lower" or "upper".
+    """
+    if side not in ("lower", "upper"):
+        raise InvalidInputError(f"side must be 'lower' or 'upper', got {side!r}", ("side",))
+    m, s, v, r, n_seg = _rounded_inputs(mean, cov, vertices, radius, segments)
+    if r == 0.0:
+        return _p_polygon(m, s, v)
+    return _rounded_side(m, s, v, r, n_seg, side)
+
+
+def _rounded_inputs(
+    mean: ArrayLike, cov: ArrayLike, vertices: ArrayLike, radius: float, segments: int
+) -> tuple[FloatArray, FloatArray, FloatArray, float, int]:
+    """Validated (mean, cov, vertices, radius, segments) of the rounded-polygon bounds."""
     m, s = as_planar_gaussians(mean, cov)
     v = _as_polygon(vertices, "vertices")
     r = float(radius)
@@ -261,16 +319,18 @@ def p_rounded_polygon_bounds(
     n_seg = int(segments)
     if n_seg < 8:
         raise InvalidInputError(f"segments must be >= 8, got {n_seg}", ("segments",))
-    if r == 0.0:
-        p = _p_polygon(m, s, v)
-        return p, p.copy()
+    return m, s, v, r, n_seg
 
+
+def _rounded_side(
+    m: FloatArray, s: FloatArray, v: FloatArray, r: float, n_seg: int, side: str
+) -> FloatArray:
+    """The lower or upper bound for validated inputs with ``r > 0``."""
     reach = float(np.max(np.abs(v))) + (float(np.max(np.abs(m))) if m.size else 0.0)
     inner, outer = _disc_polygons(v, r, n_seg, reach)
-    upper = _p_polygon(m, s, _minkowski(v, outer))
-    lower = _p_polygon(m, s, _minkowski(v, inner) if inner is not None else v)
-    # Both carry rounding errors of ~1e-16; keep the pair ordered.
-    return lower, np.maximum(upper, lower)
+    if side == "upper":
+        return _p_polygon(m, s, _minkowski(v, outer))
+    return _p_polygon(m, s, _minkowski(v, inner) if inner is not None else v)
 
 
 def _disc_polygons(
@@ -590,9 +650,10 @@ def _integrate(u: FloatArray, t: FloatArray) -> FloatArray:
     # Each factor, as a function of the GL variable x in [-1, 1], is ~exp(-(c + d x)^2
     # / 2) (phi, or Phi in its tail) or smoother (Phi near 0): it varies like
     # exp(a x) with |a| <= |d| (max(1, |c|) + |d| / 2). Pieces with a small total
-    # rate (e.g. the short slabs of a many-sided polygon) need fewer nodes:
-    # 8 nodes are exact to 1e-16 for rate <= 1, 12 for rate <= 4, 20 to 1e-14 up
-    # to rate ~30 (the widest level gap).
+    # rate (e.g. the short slabs of a many-sided polygon) need fewer nodes: on one
+    # factor, 4 nodes for rate <= 0.05, 6 for rate <= 0.3 and 8 for rate <= 1 are
+    # within ~2e-14 relative (measured against 60 nodes for |c| <= 16), 12 for rate
+    # <= 4, 20 to 1e-14 up to rate ~30 (the widest level gap).
     def rate(c: FloatArray, d: FloatArray, saturates: bool) -> FloatArray:
         r = np.abs(d) * (np.maximum(1.0, np.abs(c)) + 0.5 * np.abs(d))
         if saturates:  # Phi is constant (0 or 1 to 1e-340) beyond 40
@@ -600,7 +661,7 @@ def _integrate(u: FloatArray, t: FloatArray) -> FloatArray:
         return r
 
     total = rate(mid, half, False) + rate(ul_mid, ul_step, True) + rate(uh_mid, uh_step, True)
-    tier = np.searchsorted(_GL_TIER_RATE, total)  # 0, 1 or 2
+    tier = np.searchsorted(_GL_TIER_RATE, total)  # an index into _GL_RULES
     piece = np.zeros(row.size)
     for j, (gx, gw) in enumerate(_GL_RULES):
         sel = tier == j
