@@ -721,22 +721,35 @@ def s1_agreement(server: Server, sub: int = 1_000) -> str:
     )
 
 
-def s3_rows(server: Server, ref: str) -> list[Comparison]:
+def server_cpu(server: Server, fn: Callable[[], object]) -> float:
+    """CPU seconds the server process spends on ``fn()`` (steadier than wall time on
+    this shared VM; the client's own work is not counted)."""
+    before = server.cpu_seconds()
+    fn()
+    return server.cpu_seconds() - before
+
+
+def s3_rows(server: Server, ref: str) -> tuple[list[Comparison], str]:
     """S3: one batch against 50 singles; with a warm world ref against no grid and
-    against the inline world: timed in alternation."""
+    against the inline world: timed in alternation. Also a note with the server's CPU
+    time for the batch and for the 50 singles."""
     s3 = load("S3")
     singles = [encode(r) for r in singles_of_batch(s3)]
     no_grid = {**s3, "world": {"obstacles": s3["world"]["obstacles"], "grids": []}}
-    t = interleaved_medians(
-        {
-            "inline": poster(server, "/v1/risk/batch", s3),
-            "singles": lambda: [server.post("/v1/risk", b) for b in singles],
-            "ref": poster(server, "/v1/risk/batch", {**s3, "world": {"ref": ref}}),
-            "no grid": poster(server, "/v1/risk/batch", no_grid),
-        },
-        rounds=3,
+    fns = {
+        "inline": poster(server, "/v1/risk/batch", s3),
+        "singles": lambda: [server.post("/v1/risk", b) for b in singles],
+        "ref": poster(server, "/v1/risk/batch", {**s3, "world": {"ref": ref}}),
+        "no grid": poster(server, "/v1/risk/batch", no_grid),
+    }
+    t = interleaved_medians(fns, rounds=3)
+    batch_cpu, singles_cpu = server_cpu(server, fns["inline"]), server_cpu(server, fns["singles"])
+    note = (
+        f"S3 server CPU time (once each): the inline batch {format_seconds(batch_cpu)}, its "
+        f"{len(singles)} singles {format_seconds(singles_cpu)}, ratio "
+        f"{format_ratio(batch_cpu / singles_cpu)}"
     )
-    return [
+    rows = [
         Comparison(
             "S3 POST /v1/risk/batch (inline world)",
             t["inline"],
@@ -758,6 +771,7 @@ def s3_rows(server: Server, ref: str) -> list[Comparison]:
             "the same batch with the world inline (grid parsed every call)",
         ),
     ]
+    return rows, note
 
 
 def http_rows(server: Server, s4_body: bytes, s4_limit: str) -> HttpResult:
@@ -765,9 +779,11 @@ def http_rows(server: Server, s4_body: bytes, s4_limit: str) -> HttpResult:
     s3_world = encode(load("S3")["world"])
     s3_upload, s3_ref = upload(server, s3_world)
     s4_upload, s4_ref = upload(server, s4_body)
-    rows = single_rows(server, s4_ref) + s3_rows(server, s3_ref)
+    s3, s3_note = s3_rows(server, s3_ref)
+    rows = single_rows(server, s4_ref) + s3
     notes = [
         s1_agreement(server),
+        s3_note,
         f"S3 POST /v1/worlds (384 x 384 grid + 5 obstacles, {len(s3_world) / MIB:.2f} MiB): "
         f"{format_seconds(s3_upload)} once",
         f"S4 POST /v1/worlds (4000 x 4000 grid + S1's 10 obstacles, {len(s4_body) / MIB:.1f} "

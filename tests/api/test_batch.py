@@ -40,7 +40,7 @@ def test_a_summary_is_small():
     response = client_with().post("/v1/risk/batch", json=batch_body(detail="summary"))
     assert response.status_code == 200
     result = response.json()["results"][0]
-    assert set(result) == {"detail", "id", "trajectory", "peaks", "monte_carlo"}
+    assert set(result) == {"detail", "id", "trajectory", "peaks", "monte_carlo", "warnings"}
     assert [p["id"] for p in result["peaks"]] == ["o1", "map"]
 
 

@@ -49,24 +49,43 @@ def test_the_python_client_snippets_run(live_server, monkeypatch, capsys):
     assert capsys.readouterr().out  # the snippets print what they show
 
 
-def test_the_command_line_snippets_run(live_server, monkeypatch, capsys):
+def test_the_command_line_snippets_run(live_server, monkeypatch, capsys, tmp_path):
     commands = [
         shlex.split(line, comments=True)
         for block in code_blocks(section("Command line"), "sh")
         for line in block.splitlines()
-        if line.startswith("occrisk assess")
+        if line.startswith(("occrisk assess", "occrisk plot"))
     ]
-    assert commands, "no `occrisk assess` lines in README's ## Command line"
+    assert any(argv[1] == "plot" for argv in commands), "no `occrisk plot` line"
     monkeypatch.setenv("OCCRISK_URL", live_server)
     monkeypatch.chdir(ROOT)
     for argv in commands:
         if ">" in argv:  # a redirection: the command itself is what is documented
             argv = argv[: argv.index(">")]
+        if "-o" in argv:  # write the figure to the test's folder, not the repository
+            k = argv.index("-o") + 1
+            argv[k] = str(tmp_path / argv[k])
         status = cli.main(argv[1:])
         _, err = capsys.readouterr()
         assert status in (0, 1), (argv, err)
+    assert (tmp_path / "risk.png").stat().st_size > 10_000
 
 
-@pytest.mark.parametrize("title", ["Python client", "Command line"])
+def test_the_ros_snippets_run(monkeypatch, capsys):
+    blocks = code_blocks(section("ROS"), "python")
+    assert blocks, "no python snippets in README's ## ROS"
+    monkeypatch.chdir(ROOT)
+    for block in blocks:
+        exec(compile(block, "README.md", "exec"), {"__name__": "__readme__"})
+    assert capsys.readouterr().out
+
+
+def test_the_plot_in_the_readme_exists():
+    image = re.search(r"!\[[^\]]*\]\(([^)]+)\)", section("Plots", 3, section("Command line")))
+    assert image, "no image in README's ### Plots"
+    assert (ROOT / image.group(1)).stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("title", ["Python client", "Command line", "ROS"])
 def test_the_sections_exist(title):
     assert section(title).strip()

@@ -85,3 +85,13 @@ def test_estimates_add_term_by_term():
     assert total.seconds() == pytest.approx(a.seconds() + b.seconds())
     assert (WorkEstimate() + a).terms == a.terms
     assert set(a.terms) == set(SECONDS_PER_UNIT)
+
+
+def test_returned_samples_count_as_response_numbers():
+    from occrisk_service.engine.cost import work_estimate
+    from occrisk_service.engine.shapes import Circle
+
+    kw = dict(steps=20, state_dim=3, samples=1000, obstacles=[Circle(0.3)], grids=[])
+    plain = work_estimate(Circle(0.2), **kw).terms["response_numbers"]
+    more = work_estimate(Circle(0.2), returned_samples=50, **kw).terms["response_numbers"]
+    assert more - plain == 50 * 21 * (3 + 1)  # states and a first collision per trajectory

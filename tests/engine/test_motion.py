@@ -87,3 +87,26 @@ def test_invalid_models_name_the_field(build, loc):
     with pytest.raises(InvalidInputError) as info:
         build()
     assert info.value.loc == loc
+
+
+@pytest.mark.parametrize("model", [m for m in MODELS if m.elementwise], ids=lambda m: m.name)
+def test_elementwise_models_step_each_row_as_alone(model: MotionModel):
+    """``elementwise`` promises that a row's step and Jacobians do not depend on the other
+    rows of the call (a batch steps all candidates at once); check it bit for bit."""
+    rng = np.random.default_rng(4)
+    n, m, p = model.n_state, model.n_control, model.nominal_parameters.size
+    rows = 3001
+    x, u = rng.normal(size=(rows, n)), 0.5 * rng.normal(size=(rows, m))
+    theta = model.nominal_parameters + 0.01 * rng.normal(size=(rows, p))
+    whole, jac = model.step(x, u, theta), model.jacobians(x, u, theta)
+    for part in (slice(0, 1), slice(17, 1040), slice(2999, 3001)):
+        assert np.array_equal(whole[part], model.step(x[part], u[part], theta[part]))
+        alone = model.jacobians(x[part], u[part], theta[part])
+        assert np.array_equal(jac.state[part], alone.state)
+        assert np.array_equal(jac.control[part], alone.control)
+        assert np.array_equal(jac.parameters[part], alone.parameters)
+
+
+def test_models_with_matrix_products_do_not_claim_elementwise():
+    # A BLAS product's rounding depends on the row count: linear models step alone.
+    assert {m.name for m in MODELS if m.elementwise} == {"unicycle", "bicycle"}

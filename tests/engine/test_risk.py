@@ -4,6 +4,8 @@ against FCL: test_geometry.py)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -182,3 +184,138 @@ def test_trajectory_bounds_bracket_monte_carlo_with_grids_and_label_linearizatio
     methods += [report.grids[0].p_collision.analytic_method, t.upper_bound_method]
     assert all("linearized" in m for m in methods)
     assert "allowance" in t.upper_bound_method
+
+
+def _sampled_world() -> risk.World:
+    """Two overlapping circles (one with an uncertain centre) across the path, so that
+    some trajectories meet both at the same first state, and a wall of certainly
+    occupied cells further on."""
+    from occrisk_service.engine.grid import OccupancyGrid
+
+    p = np.zeros((10, 30))
+    p[:, 19:22] = 1.0  # x in [0.9, 1.2), every y of the grid (y in [-0.5, 0.5))
+    grid = OccupancyGrid(np.array([-0.5, -0.5]), 0.1, 30, 10, p)
+    return risk.World(
+        (
+            Obstacle("a", Circle(0.15), np.array([0.5, 0.12]), np.zeros((2, 2))),
+            Obstacle("b", Circle(0.15), np.array([0.5, -0.05]), np.diag([0.004, 0.004])),
+        ),
+        (risk.Grid("wall", grid),),
+    )
+
+
+def _brute_force_hits(states, world, radius, seed):
+    """hit[s, t, k] of trajectory s at state t with object k (world order), by direct
+    geometry: distances to each obstacle's centre, drawn once per trajectory from its own
+    stream, and to each certainly occupied cell (closed sets: touching counts)."""
+    from occrisk_service.engine.gaussian import covariance_factor
+    from occrisk_service.engine.streams import OBSTACLE, Streams
+
+    n = states.shape[0]
+    xy = states[..., :2]
+    columns = []
+    for o in world.obstacles:
+        z = Streams(seed).standard_normal(OBSTACLE, 0, n, 2, o.id)
+        centre = o.mean + z @ covariance_factor(o.cov).T
+        gap = np.linalg.norm(xy - centre[:, None, :], axis=-1)
+        columns.append(gap <= radius + o.shape.radius)
+    for g in world.grids:
+        grid = g.grid
+        hit = np.zeros(xy.shape[:2], dtype=bool)
+        for j, i in zip(*np.nonzero(grid.probabilities == 1.0), strict=True):
+            lo = grid.origin + grid.resolution * np.array([i, j])
+            nearest = np.clip(xy, lo, lo + grid.resolution)
+            hit |= np.linalg.norm(xy - nearest, axis=-1) <= radius
+        columns.append(hit)
+    return np.stack(columns, axis=-1)
+
+
+def test_returned_trajectories_and_first_collisions_match_a_brute_force_check():
+    robot = risk.Robot(
+        PointModel(dt=0.1),
+        uncertainty(2, 2, cov0=np.diag([0.002, 0.03]), process_noise=np.diag([1e-4, 4e-4])),
+        Circle(0.05),
+    )
+    world = _sampled_world()
+    n = 700
+    report = risk.assess(
+        robot,
+        np.tile([1.0, 0.0], (15, 1)),
+        world=world,
+        monte_carlo=risk.MonteCarloOptions(n, 21, return_samples=n),
+    )
+    mc = report.monte_carlo
+    assert mc is not None and mc.trajectories is not None
+    assert mc.trajectories.shape == (n, 16, 2) and len(mc.first_collisions) == n
+    hits = _brute_force_hits(mc.trajectories, world, 0.05, 21)
+    ids = ["a", "b", "wall"]
+    expected = []
+    for h in hits:
+        states = np.flatnonzero(h.any(axis=1))
+        if states.size == 0:
+            expected.append(None)
+        else:
+            t = int(states[0])
+            expected.append((t, ids[int(np.flatnonzero(h[t])[0])]))  # first in world order
+    assert mc.first_collisions == expected
+    # Every case occurs: no collision, each object first, and ties at the first state.
+    firsts = {f[1] for f in expected if f is not None}
+    ties = sum(h[f[0]].sum() > 1 for h, f in zip(hits, expected, strict=True) if f is not None)
+    assert None in expected and firsts == set(ids) and ties > 0
+    # The trajectories are those the counts came from: the same counts by brute force.
+    series = [o.p_collision.monte_carlo for o in report.obstacles]
+    series += [g.p_collision.monte_carlo for g in report.grids]
+    for k, fraction in enumerate(series):
+        assert fraction is not None
+        np.testing.assert_array_equal(np.rint(fraction * n), hits[..., k].sum(axis=0))
+    assert report.trajectory.monte_carlo == sum(f is not None for f in expected) / n
+
+
+def test_returning_samples_changes_no_other_number(monkeypatch):
+    from .test_batch import assert_same
+
+    model = Unicycle(dt=0.1)
+    robot = risk.Robot(
+        model,
+        uncertainty(
+            3,
+            2,
+            cov0=np.diag([0.002, 0.03, 0.01]),
+            process_noise=np.diag([1e-4, 4e-4, 1e-3]),
+            parameter_mean=np.ones(2),
+            parameter_cov=np.diag([0.01, 0.0]),
+        ),
+        Circle(0.05),
+    )
+    monkeypatch.setattr(risk, "CHUNK_STATES", 1)  # 256 samples per chunk: K spans three
+    controls = np.tile([1.0, 0.1], (12, 1))
+
+    def run(k: int) -> risk.RiskReport:
+        options = risk.MonteCarloOptions(800, 4, return_samples=k)
+        return risk.assess(robot, controls, _sampled_world(), monte_carlo=options)
+
+    plain, few, many = run(0), run(5), run(600)
+    assert plain.monte_carlo is not None and plain.monte_carlo.trajectories is None
+    assert plain.monte_carlo.first_collisions == []
+    for report in (few, many):
+        mc = report.monte_carlo
+        assert mc is not None and mc.trajectories is not None
+        stripped = dataclasses.replace(mc, trajectories=None, first_collisions=[])
+        assert_same(dataclasses.replace(report, monte_carlo=stripped), plain)
+    assert few.monte_carlo is not None and many.monte_carlo is not None
+    assert few.monte_carlo.trajectories is not None and many.monte_carlo.trajectories is not None
+    # The first K trajectories, whatever K: a prefix of the run.
+    np.testing.assert_array_equal(few.monte_carlo.trajectories, many.monte_carlo.trajectories[:5])
+    assert few.monte_carlo.first_collisions == many.monte_carlo.first_collisions[:5]
+
+
+@pytest.mark.parametrize(
+    ("samples", "keep", "field"),
+    [(10, 11, "return_samples"), (10, -1, "return_samples"), (0, 0, "samples")],
+)
+def test_monte_carlo_options_name_the_bad_field(samples, keep, field):
+    from occrisk_service.engine.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError) as info:
+        risk.MonteCarloOptions(samples, 1, return_samples=keep)
+    assert info.value.loc == ("monte_carlo", field)

@@ -67,3 +67,14 @@ def test_draws_are_standard_normal():
 def test_a_start_inside_a_block_is_refused():
     with pytest.raises(ValueError, match="multiple of"):
         Streams(1).standard_normal(streams.OBSTACLE, 3, 10, 2, "x")
+
+
+def test_all_steps_at_once_equal_the_steps_one_by_one():
+    """A block's per-step noise drawn in one call is its stream split step by step."""
+    s = Streams(13)
+    start, stop, steps = BLOCK_SAMPLES, 3 * BLOCK_SAMPLES + 40, 7
+    every = s.step_normals(streams.CONTROL_NOISE, start, stop, steps, 2)
+    assert every.shape == (steps, stop - start, 2)
+    one_by_one = StepNoise.of(s, streams.CONTROL_NOISE, start, stop)
+    for t in range(steps):
+        assert np.array_equal(every[t], one_by_one.next(2))

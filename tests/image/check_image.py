@@ -314,7 +314,22 @@ def run(args: argparse.Namespace) -> None:
             assert n == "2", f"{n} uvicorn worker processes with WEB_CONCURRENCY=2"
             return f"{n} workers"
 
+        def inspector() -> str:
+            # The page and its assets are package data: a wheel without them would 404.
+            sizes = []
+            for path, kind in (
+                ("/inspector", "text/html"),
+                ("/inspector/inspector.js", "text/javascript"),
+                ("/inspector/inspector.css", "text/css"),
+            ):
+                r = http("GET", keyed.url + path)
+                assert r.status == 200, f"GET {path} (keys on): {r.status}"
+                assert r.headers["content-type"].startswith(kind), r.headers["content-type"]
+                sizes.append(len(r.body))
+            return f"page and assets served, open with keys on ({sum(sizes)} bytes)"
+
         check("POST /v1/risk examples/lesson_lab.json: 200, P in [0, 1]", risk)
+        check("GET /inspector and its assets", inspector)
         check("the service runs as uid 10001", uid)
         check("podman healthcheck run: healthy", podman_healthcheck)
         check("proxy headers trusted from FORWARDED_ALLOW_IPS", proxy_headers)

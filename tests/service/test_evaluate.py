@@ -222,3 +222,52 @@ def test_the_cost_model_sums_a_batch_before_any_work(monkeypatch):
         service.risk_batch(batch_of(body, many, detail="summary"))
     with pytest.raises(LimitExceededError, match="max_candidates"):
         RiskService(Settings(max_candidates=10)).risk_batch(batch_of(body, many))
+
+
+def test_a_batch_in_many_chunks_and_passes_equals_its_single_calls(service, monkeypatch):
+    """Candidates of several horizons and robots, simulated a few at a time over many
+    chunks of samples: each still equals its single call bit for bit."""
+    body = lab_request()
+    body["monte_carlo"]["samples"] = 1100
+    other_robot = copy.deepcopy(body["robot"])
+    other_robot["shape"] = {"type": "rectangle", "length": 0.5, "width": 0.3}
+    candidates = [{"id": f"c{k}", "controls": c} for k, c in enumerate(FANS)]
+    candidates += [
+        {"id": "short", "controls": FANS[2][:12]},
+        {"id": "box", "controls": FANS[1], "robot": other_robot},
+        {"id": "late", "controls": FANS[0]},
+    ]
+    monkeypatch.setattr(risk, "CHUNK_STATES", 1)  # one generator block (256 samples) per chunk
+    monkeypatch.setattr(risk, "BATCH_CHUNK_FACTOR", 2 * 256 * 21)  # two candidates per pass
+    results = service.risk_batch(batch_of(body, candidates)).results
+    robots = [c.get("robot", body["robot"]) for c in candidates]
+    singles = [
+        service.risk(single({**body, "controls": c["controls"], "robot": robot}))
+        for c, robot in zip(candidates, robots, strict=True)
+    ]
+    assert all(isinstance(r, wire.CandidateRisk) for r in results)
+    batch = [r.model_dump(exclude={"id", "peaks", "detail"}) for r in results]
+    assert batch == [s.model_dump() for s in singles]
+
+
+def test_an_engine_error_names_the_candidate(service):
+    body = lab_request()
+    body["sensors"] = []
+    exploding = copy.deepcopy(body["robot"])  # the belief overflows: covariance x 1e30 a step
+    exploding["motion"] = {
+        "model": "linear",
+        "dt": 0.1,
+        "A": [[1e15, 0], [0, 1e15]],
+        "B": [[1, 0], [0, 1]],
+    }
+    exploding["belief"] = {"mean": [0, 0], "cov": [[0.01, 0], [0, 0.01]]}
+    exploding.update(process_noise=[[1e-4, 0], [0, 1e-4]], control_noise=[[0, 0], [0, 0]])
+    exploding.pop("parameters")
+    candidates = [
+        {"id": "a", "controls": FANS[0]},
+        {"id": "b", "controls": [[0.0, 0.0]] * 20, "robot": exploding},
+    ]
+    with np.errstate(over="ignore", invalid="ignore"), pytest.raises(InvalidInputError) as info:
+        service.risk_batch(batch_of(body, candidates))
+    assert info.value.loc == ("body", "candidates", 1, "controls")
+    assert "overflowed" in info.value.message  # found by the engine, not the converter

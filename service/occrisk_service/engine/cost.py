@@ -148,6 +148,7 @@ def work_estimate(
     samples: int,
     obstacles: Iterable[Shape],
     grids: Iterable[grid_mod.OccupancyGrid],
+    returned_samples: int = 0,
 ) -> WorkEstimate:
     """The work of one candidate trajectory.
 
@@ -163,6 +164,8 @@ def work_estimate(
     obstacles : iterable of Shape
         Each obstacle's shape.
     grids : iterable of OccupancyGrid
+    returned_samples : int
+        K sampled trajectories returned with the answer ((T+1) x n numbers each).
 
     Returns
     -------
@@ -182,6 +185,7 @@ def work_estimate(
     # object about 8 per-state series.
     response = states * (state_dim + state_dim**2) * (2 if samples else 1)
     response += states * (6 * len(obstacle_shapes) + 8 * objects)
+    response += returned_samples * states * (state_dim + 1)
     return WorkEstimate(
         {
             "sample_states": float(samples) * states * state_dim,

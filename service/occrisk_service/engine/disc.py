@@ -185,7 +185,6 @@ _FLAT_RULES = tuple(
     (0.5 * (x + 1.0), w) for x, w in (np.polynomial.legendre.leggauss(n) for n in (4, 6, 8))
 )
 _FLAT_REACH = np.array([0.1, 0.5])
-_FEW = 1024  # below this many entries, numpy's per-call cost outweighs per-element cost
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
 _EXP_FLOOR = -690.0  # see _exp_floored
@@ -321,9 +320,22 @@ def _flat_integral(a: FloatArray, w: FloatArray, t: FloatArray, weights: FloatAr
     e *= v
     np.negative(e, out=e)
     np.exp(e, out=e)
-    integral = weights @ e
+    integral = _weighted_sum(weights, e)
     integral *= 0.5 * w
     return integral
+
+
+def _weighted_sum(weights: FloatArray, values: FloatArray) -> FloatArray:
+    """``sum_k weights[k] * values[k]`` over the first axis, term by term in order.
+
+    Elementwise passes, not a BLAS product: a BLAS kernel's rounding depends on where
+    an entry falls in its blocks, so an entry's value would depend on the other
+    entries of the call, and a batch would not reproduce its candidates bit for bit.
+    """
+    total = values[0] * weights[0]
+    for w, v in zip(weights[1:], values[1:], strict=True):
+        total += v * w
+    return total
 
 
 def _log_chord_mass(alpha: FloatArray, beta: FloatArray, width: FloatArray) -> FloatArray:
@@ -357,15 +369,14 @@ def _log_chord_mass(alpha: FloatArray, beta: FloatArray, width: FloatArray) -> F
         # 4 points where w (|a| + w + 1) <= 0.1, as for most such entries, and 6 up
         # to 0.5 (checked against mpmath).
         a, w = -alpha[idx], width[idx]
-        if idx.size < _FEW:  # few entries: one rule, fewer numpy calls beat fewer nodes
-            integral = _flat_integral(a, w, *_FLAT_RULES[-1])
-        else:
-            rule = np.searchsorted(_FLAT_REACH, w * (a + w + 1.0))
-            integral = np.empty_like(a)
-            for j, (t, weights) in enumerate(_FLAT_RULES):
-                sel = np.flatnonzero(rule == j)
-                if sel.size:
-                    integral[sel] = _flat_integral(a[sel], w[sel], t, weights)
+        # The rule is chosen per entry (never by how many entries there are), so an
+        # entry's value does not depend on the others.
+        rule = np.searchsorted(_FLAT_REACH, w * (a + w + 1.0))
+        integral = np.empty_like(a)
+        for j, (t, weights) in enumerate(_FLAT_RULES):
+            sel = np.flatnonzero(rule == j)
+            if sel.size:
+                integral[sel] = _flat_integral(a[sel], w[sel], t, weights)
         out[idx] = -0.5 * a * a - _LOG_SQRT_2PI + np.log(integral)
     idx = np.flatnonzero(~inner & ~narrow)
     if idx.size:
@@ -869,17 +880,19 @@ def _newton(
     for it in range(iters + 1):
         step = -g1 / g2
         small = np.abs(step) * np.sqrt(-g2) <= _MODE_TOL  # False for NaN
-        better = fx > l_best
+        better = (fx > l_best) & ~done
         best, l_best, c_best = (
             np.where(better, u, v) for u, v in ((x, best), (fx, l_best), (g2, c_best))
         )
         done |= (g2 < 0.0) & small & (fx >= l_best)
         if it == iters or done.all():
             break
+        # An entry stops where it converged, whatever the others still do: its result
+        # does not depend on the entries it is evaluated with.
         # The slope's sign tells on which side of x the mode lies.
-        a, b = np.where(g1 > 0.0, x, a), np.where(g1 < 0.0, x, b)
+        a, b = np.where(~done & (g1 > 0.0), x, a), np.where(~done & (g1 < 0.0), x, b)
         xn = x + step
-        x = np.where((g2 < 0.0) & (xn > a) & (xn < b), xn, 0.5 * (a + b))
+        x = np.where(done, x, np.where((g2 < 0.0) & (xn > a) & (xn < b), xn, 0.5 * (a + b)))
         fx, g1, g2 = _log_integrand_slopes(x, f, second=True)
     return (a, b, x, fx, g1, g2, best, l_best, c_best), done
 
@@ -941,10 +954,19 @@ def _gk(
         vals = _exp_floored(_log_integrand(d, sub, chord) - l_max[rows])
         vals[:, vals.shape[1] - jac.shape[1] :] *= jac
         vals = vals.reshape(v.shape)
-        sums = _GK_W.T @ vals  # (2p, 2, M)
-        sums = np.where(scale[:, None] != 0.0, sums * scale[:, None], 0.0)  # empty: 0, not NaN
-        est[rows], err[rows] = sums[:, 0].sum(axis=0), np.abs(sums[:, 1]).sum(axis=0)
+        sums = _weighted_sum(_GK_W[:, :, None, None], vals.transpose(1, 0, 2))  # (2, 2p, M)
+        sums = np.where(scale != 0.0, sums * scale, 0.0)  # empty: 0, not NaN
+        est[rows], err[rows] = _in_order_sum(sums[0]), _in_order_sum(np.abs(sums[1]))
     return est, err
+
+
+def _in_order_sum(values: FloatArray) -> FloatArray:
+    """Sum over the first axis, one term after the other (numpy's ``sum`` switches to
+    pairwise summation when the other axes have length 1, changing the rounding)."""
+    total = values[0].copy()
+    for v in values[1:]:
+        total += v
+    return total
 
 
 def _quad_one(

@@ -219,20 +219,22 @@ def sampled_collisions(robot: PosedRobot, obstacle_shape: Shape, centres: ArrayL
     obstacle_shape : Circle, Polygon or SimplePolygon
         The obstacle's body-frame shape (its fixed yaw applied), posed at each centre
         with no further rotation.
-    centres : array_like (N, 2)
-        The obstacle centre of each sampled trajectory (m), drawn once per trajectory.
+    centres : array_like (N, 2) or (N, T+1, 2)
+        The obstacle centre of each sampled trajectory (m), drawn once per trajectory
+        (a static obstacle), or at each state (a moving one: ``centres[s, t]``).
 
     Returns
     -------
     hits : array (N, T+1) of bool
-        ``hits[s, t]``: robot at ``poses[s, t]`` overlaps the obstacle at ``centres[s]``.
+        ``hits[s, t]``: robot at ``poses[s, t]`` overlaps the obstacle at ``centres[s]``
+        (or ``centres[s, t]``).
 
     Raises
     ------
     TypeError
         If ``obstacle_shape`` is not a Circle or Polygon (or SimplePolygon).
     ValueError
-        If ``centres`` does not have shape (N, 2) or is not finite.
+        If ``centres`` does not have shape (N, 2) or (N, T+1, 2), or is not finite.
     """
     return sampled_collisions_counted(robot, obstacle_shape, centres).hits
 
@@ -257,29 +259,30 @@ def sampled_collisions_counted(
     obstacle_shape : Circle, Polygon or SimplePolygon
         The obstacle's body-frame shape (its fixed yaw applied), posed at each centre
         with no further rotation.
-    centres : array_like (N, 2)
-        The obstacle centre of each sampled trajectory (m), drawn once per trajectory.
+    centres : array_like (N, 2) or (N, T+1, 2)
+        The obstacle centre of each sampled trajectory (m), drawn once per trajectory
+        (a static obstacle), or at each state (a moving one: ``centres[s, t]``).
 
     Returns
     -------
     SampledCollisions
         ``hits`` (N, T+1) of bool, ``hits[s, t]``: robot at ``poses[s, t]`` overlaps
-        the obstacle at ``centres[s]``; ``fcl_queries``, the number of pairs sent to
-        FCL (0 for convex pairs).
+        the obstacle at ``centres[s]`` (or ``centres[s, t]``); ``fcl_queries``, the
+        number of pairs sent to FCL (0 for convex pairs).
 
     Raises
     ------
     TypeError
         If ``obstacle_shape`` is not a Circle or Polygon (or SimplePolygon).
     ValueError
-        If ``centres`` does not have shape (N, 2) or is not finite.
+        If ``centres`` does not have shape (N, 2) or (N, T+1, 2), or is not finite.
     """
     c = _check(robot, obstacle_shape, centres)
     x, y = robot._planar
     # The robot's origin relative to the obstacle centre: the obstacle frame up to its
     # (absent) rotation, and small numbers however far from the world origin.
-    rx = x - c[:, 0, None]
-    ry = y - c[:, 1, None]
+    rx = x - (c[:, 0, None] if c.ndim == 2 else c[:, :, 0])
+    ry = y - (c[:, 1, None] if c.ndim == 2 else c[:, :, 1])
     d2 = rx * rx
     d2 += ry * ry
     rs, os = robot.shape, obstacle_shape
@@ -309,7 +312,8 @@ def sampled_collisions_counted(
     if plan.complete or todo.size == 0:
         return SampledCollisions(hits, 0)
     steps = robot.poses.shape[1]
-    obstacle_poses = np.column_stack([c[todo // steps], np.zeros(todo.size)])
+    centre = c[todo // steps] if c.ndim == 2 else c.reshape(-1, 2)[todo]
+    obstacle_poses = np.column_stack([centre, np.zeros(todo.size)])
     hits_flat[todo] = fcl_adapter.collide_posed(
         rs, robot.poses.reshape(-1, 3)[todo], os, obstacle_poses
     )
@@ -389,8 +393,8 @@ def sampled_collisions_fcl(
         The robot's shape at its sampled poses (N, T+1, 3).
     obstacle_shape : Circle, Polygon or SimplePolygon
         The obstacle's body-frame shape, posed at each centre with no rotation.
-    centres : array_like (N, 2)
-        The obstacle centre of each sampled trajectory (m).
+    centres : array_like (N, 2) or (N, T+1, 2)
+        The obstacle centre of each sampled trajectory (m), or at each state.
 
     Returns
     -------
@@ -401,11 +405,12 @@ def sampled_collisions_fcl(
     TypeError
         If ``obstacle_shape`` is not a Circle or Polygon (or SimplePolygon).
     ValueError
-        If ``centres`` does not have shape (N, 2) or is not finite.
+        If ``centres`` does not have shape (N, 2) or (N, T+1, 2), or is not finite.
     """
     c = _check(robot, obstacle_shape, centres)
     n, steps = robot.poses.shape[:2]
-    obstacle_poses = np.column_stack([np.repeat(c, steps, axis=0), np.zeros(n * steps)])
+    per_pose = np.repeat(c, steps, axis=0) if c.ndim == 2 else c.reshape(-1, 2)
+    obstacle_poses = np.column_stack([per_pose, np.zeros(n * steps)])
     hits = fcl_adapter.collide_posed(
         robot.shape, robot.poses.reshape(-1, 3), obstacle_shape, obstacle_poses
     )
@@ -466,9 +471,12 @@ def _check(robot: PosedRobot, obstacle_shape: Shape, centres: ArrayLike) -> Floa
             f"{type(obstacle_shape).__name__}"
         )
     c = np.asarray(centres, dtype=float)
-    n = robot.poses.shape[0]
-    if c.shape != (n, 2):
-        raise ValueError(f"centres must have shape (N, 2) = ({n}, 2), got {c.shape}")
+    n, steps = robot.poses.shape[:2]
+    if c.shape not in ((n, 2), (n, steps, 2)):
+        raise ValueError(
+            f"centres must have shape (N, 2) = ({n}, 2) or (N, T+1, 2) = ({n}, {steps}, 2), "
+            f"got {c.shape}"
+        )
     if not np.all(np.isfinite(c)):
         raise ValueError("centres must be finite")
     return c

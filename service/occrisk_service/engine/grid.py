@@ -622,14 +622,20 @@ def _reaches_occupied(grid: OccupancyGrid, fp: _Footprint, poses: FloatArray) ->
     """Whether the square of half-side ``fp.reach`` about each pose (grid frame; it holds
     the footprint at any heading) meets a cell with p > 0: a superset of the poses that
     overlap one, from the summed-area table in O(1) per pose."""
+    return _boxes_reach(grid, fp.reach, poses[:, :2], poses[:, :2])
+
+
+def _boxes_reach(grid: OccupancyGrid, reach: float, low: FloatArray, high: FloatArray) -> BoolArray:
+    """Whether each box [low, high] (K, 2) (grid frame), widened by ``reach``, meets a
+    cell with p > 0: one summed-area-table query per box."""
     h = grid.resolution
     ranges = []
     for axis, cells in ((0, grid.width), (1, grid.height)):
-        low = (poses[:, axis] - fp.reach - grid.origin[axis]) / h
-        high = (poses[:, axis] + fp.reach - grid.origin[axis]) / h
+        lo = (low[:, axis] - reach - grid.origin[axis]) / h
+        hi = (high[:, axis] + reach - grid.origin[axis]) / h
         # One cell of margin on each side absorbs the rounding of the divisions.
-        first = np.clip(np.floor(low) - 1, 0, cells).astype(np.int64)
-        last = np.clip(np.floor(high) + 2, 0, cells).astype(np.int64)  # exclusive
+        first = np.clip(np.floor(lo) - 1, 0, cells).astype(np.int64)
+        last = np.clip(np.floor(hi) + 2, 0, cells).astype(np.int64)  # exclusive
         ranges.append((first, last))
     (i0, i1), (j0, j1) = ranges
     s = grid._occupied_sum.ravel()
@@ -855,6 +861,13 @@ def p_collision_gaussian(
         return out
     z = _std_normal_points(n, d)  # (n, d)
     root = _sqrt_psd(sigma[spread])  # (T', d, d)
+    # A step whose whole point cloud (|(S_t z_k)_i| <= sum_j |S_t,ij| max_k |z_kj|),
+    # widened by the footprint's reach, meets no cell with p > 0 has P = 0 at every
+    # point, as the points would give: they are not built.
+    extent = np.abs(root[:, :2, :]) @ np.abs(z).max(axis=0)  # (T', 2)
+    centre = pose_mean[spread, :2]
+    near = _boxes_reach(grid, fp.reach, centre - extent, centre + extent)
+    spread, root = spread[near], root[near]
     steps_per_chunk = max(1, _GAUSSIAN_CHUNK_POSES // n)
     for start in range(0, spread.size, steps_per_chunk):
         ts = spread[start : start + steps_per_chunk]
@@ -955,9 +968,17 @@ def sample_grid_collisions(
     key = _seed_key(_seed(seed))
     if isinstance(first_sample, bool) or not isinstance(first_sample, int) or first_sample < 0:
         raise InvalidInputError("first_sample must be an integer >= 0", ("first_sample",))
-    n, t1 = p.shape[:2]
-    flat = p.reshape(n * t1, 3)
+    n, t_all = p.shape[:2]
     fp = _footprint(shape, grid.resolution)
+    # A step whose sampled poses, widened by the footprint's reach, meet no cell with
+    # p > 0 hits nothing: only the other steps' poses are tested.
+    xy = p[..., :2]
+    near = np.flatnonzero(_boxes_reach(grid, fp.reach, xy.min(axis=0), xy.max(axis=0)))
+    hits = np.zeros((n, t_all), dtype=bool)
+    if near.size == 0:
+        return hits
+    t1 = near.size
+    flat = p[:, near].reshape(n * t1, 3)
     out = np.zeros(n * t1, dtype=bool)
     for rows, pose, cells in _iter_occupied(grid, fp, flat):
         if pose is None:  # whole windows; padding (-1) reads p = 0, never occupied
@@ -973,7 +994,8 @@ def sample_grid_collisions(
         sample = first_sample + rows[pose[draw]] // t1
         occupied[draw] = _uniforms(key, sample, cells[draw]) < p[draw]
         out[rows[pose[occupied]]] = True
-    return out.reshape(n, t1)
+    hits[:, near] = out.reshape(n, t1)
+    return hits
 
 
 # --------------------------------------------------------------------------- validation

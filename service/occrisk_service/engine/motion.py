@@ -53,6 +53,12 @@ class MotionModel:
         position is always state components 0 and 1.
     linear : bool
         True when f is affine in (x, u), so analytic propagation is exact.
+    elementwise : bool
+        True when :meth:`step` and :meth:`jacobians` compute each output row from the
+        same input row by elementwise operations only (no matrix products), so a row's
+        result does not depend on how many rows are evaluated at once: a batch may step
+        all its candidates in one call and still match each candidate's single run bit
+        for bit. False (the safe default) steps candidates one at a time.
     """
 
     dt: float
@@ -62,6 +68,7 @@ class MotionModel:
     parameter_names: tuple[str, ...] = field(init=False, default=())
     heading_index: int | None = field(init=False, default=None)
     linear: bool = field(init=False, default=False)
+    elementwise: bool = field(init=False, default=False)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.dt) and self.dt > 0):
@@ -136,6 +143,7 @@ class Unicycle(MotionModel):
     control_names = ("v", "omega")
     parameter_names = ("velocity_scale", "yaw_rate_scale")
     heading_index = 2
+    elementwise = True
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -194,6 +202,7 @@ class Bicycle(MotionModel):
     control_names = ("v", "steering")
     parameter_names = ("wheelbase",)
     heading_index = 2
+    elementwise = True
 
     def __post_init__(self) -> None:
         super().__post_init__()

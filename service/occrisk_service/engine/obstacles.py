@@ -16,7 +16,12 @@ from numpy.typing import NDArray
 
 from .disc import p_disc
 from .errors import InvalidInputError
-from .region import minkowski_sum, p_convex_polygon, p_rounded_polygon_bounds
+from .region import (
+    minkowski_sum,
+    p_convex_polygon,
+    p_rounded_polygon_bound,
+    p_rounded_polygon_bounds,
+)
 from .shapes import Circle, ConvexShape, Polygon, Shape, bounding_radius, inscribed_radius
 
 FloatArray = NDArray[np.float64]
@@ -115,6 +120,18 @@ def relative_position(
     return position_mean - obstacle.mean, position_cov + obstacle.cov
 
 
+@dataclass(frozen=True, eq=False)
+class AnalyticCase:
+    """One candidate of :func:`analytic_collisions_many`: the robot's shape, the
+    relative position's moments for each obstacle, lists of arrays (T+1, 2) and
+    (T+1, 2, 2), and whether the robot turns with its heading."""
+
+    robot_shape: Shape
+    relative_means: list[FloatArray]
+    relative_covs: list[FloatArray]
+    robot_turns: bool
+
+
 def analytic_collisions(
     robot_shape: Shape,
     relative_means: list[FloatArray],
@@ -138,36 +155,100 @@ def analytic_collisions(
     -------
     list of AnalyticCollision
         In the order of ``obstacles``.
+
+    Raises
+    ------
+    InvalidInputError
+        With ``loc`` ``(k, *loc)`` for obstacle k.
     """
-    discs = [
-        k
+    case = AnalyticCase(robot_shape, relative_means, relative_covs, robot_turns)
+    try:
+        return analytic_collisions_many([case], obstacles)[0]
+    except InvalidInputError as exc:
+        raise InvalidInputError(exc.message, exc.loc[1:]) from None
+
+
+def analytic_collisions_many(
+    cases: list[AnalyticCase], obstacles: list[Obstacle]
+) -> list[list[AnalyticCollision]]:
+    """:func:`analytic_collision` for every case (candidate) and obstacle, with the exact
+    disc integrals of all circle pairs of all cases in one vectorized call.
+
+    :func:`disc.p_disc` treats its rows independently, so each case's values are
+    those of :func:`analytic_collisions` for it alone, bit for bit.
+
+    Parameters
+    ----------
+    cases : list of AnalyticCase
+        Each with one relative-position mean and covariance per obstacle.
+    obstacles : list of Obstacle
+
+    Returns
+    -------
+    list of list of AnalyticCollision
+        ``[i][k]`` for case i and obstacle k.
+
+    Raises
+    ------
+    InvalidInputError
+        With ``loc`` ``(i, k, *loc)`` for case i and obstacle k (the first in order).
+    """
+    rows = [
+        (i, k)
+        for i, case in enumerate(cases)
         for k, o in enumerate(obstacles)
-        if isinstance(robot_shape, Circle) and isinstance(o.shape, Circle)
+        if isinstance(case.robot_shape, Circle) and isinstance(o.shape, Circle)
     ]
-    out: dict[int, AnalyticCollision] = {}
-    if discs:
-        radius = [_summed_radius(robot_shape, obstacles[k].shape) for k in discs]
-        states = relative_means[discs[0]].shape[0]
+    out: dict[tuple[int, int], AnalyticCollision] = {}
+    if rows:
+        means = [cases[i].relative_means[k] for i, k in rows]
+        radii = [
+            np.full(m.shape[0], _summed_radius(cases[i].robot_shape, obstacles[k].shape))
+            for (i, k), m in zip(rows, means, strict=True)
+        ]
         try:
-            values = p_disc(
-                np.concatenate([relative_means[k] for k in discs]),
-                np.concatenate([relative_covs[k] for k in discs]),
-                np.repeat(radius, states),
-            ).reshape(len(discs), states)
+            values = _p_disc_distinct(
+                np.concatenate(means),
+                np.concatenate([cases[i].relative_covs[k] for i, k in rows]),
+                np.concatenate(radii),
+            )
         except InvalidInputError:
-            values = None  # find the obstacle at fault below, one by one
+            values = None  # find the pair at fault below, one by one
         if values is not None:
-            for k, value in zip(discs, values, strict=True):
-                out[k] = AnalyticCollision(value, "exact", EXACT_DISC_METHOD, None)
-    for k, o in enumerate(obstacles):
-        if k not in out:
-            try:
-                out[k] = analytic_collision(
-                    robot_shape, relative_means[k], relative_covs[k], o, robot_turns=robot_turns
-                )
-            except InvalidInputError as exc:
-                raise InvalidInputError(exc.message, (k,)) from None
-    return [out[k] for k in range(len(obstacles))]
+            ends = np.cumsum([m.shape[0] for m in means])[:-1]
+            for key, value in zip(rows, np.split(values, ends), strict=True):
+                out[key] = AnalyticCollision(value, "exact", EXACT_DISC_METHOD, None)
+    result = []
+    for i, case in enumerate(cases):
+        row = []
+        for k, o in enumerate(obstacles):
+            if (i, k) not in out:
+                try:
+                    out[i, k] = analytic_collision(
+                        case.robot_shape,
+                        case.relative_means[k],
+                        case.relative_covs[k],
+                        o,
+                        robot_turns=case.robot_turns,
+                    )
+                except InvalidInputError as exc:
+                    raise InvalidInputError(exc.message, (i, k)) from None
+            row.append(out[i, k])
+        result.append(row)
+    return result
+
+
+def _p_disc_distinct(mean: FloatArray, cov: FloatArray, radius: FloatArray) -> FloatArray:
+    """:func:`disc.p_disc` with each distinct row integrated once (candidates of a batch
+    often share states: the start, a common prefix of controls). Rows are compared bit
+    for bit, and p_disc's rows are independent, so the values are those of p_disc."""
+    rows = np.column_stack([mean, cov.reshape(-1, 4), radius])
+    distinct, first, inverse = np.unique(
+        np.ascontiguousarray(rows).view(np.uint64), axis=0, return_index=True, return_inverse=True
+    )
+    if distinct.shape[0] == rows.shape[0]:
+        return p_disc(mean, cov, radius)
+    return p_disc(mean[first], cov[first], radius[first])[inverse.reshape(-1)]
 
 
 def _summed_radius(a: Shape, b: Shape) -> float:
@@ -288,7 +369,9 @@ def _convex_collision(
         if inner > 0:
             lower = p_disc(relative_mean, relative_cov, inner + obs.radius)
         return AnalyticCollision(upper, "upper_bound", BOUNDING_DISC_METHOD, lower)
-    _, upper = p_rounded_polygon_bounds(relative_mean, relative_cov, obs.vertices, outer)
+    # Only the outer disc's upper and the inner disc's lower bound are kept: integrate
+    # just those (half the work of both bounds of each).
+    upper = p_rounded_polygon_bound(relative_mean, relative_cov, obs.vertices, outer, "upper")
     if inner > 0:
-        lower, _ = p_rounded_polygon_bounds(relative_mean, relative_cov, obs.vertices, inner)
+        lower = p_rounded_polygon_bound(relative_mean, relative_cov, obs.vertices, inner, "lower")
     return AnalyticCollision(upper, "upper_bound", TURNING_POLYGON_METHOD, lower)

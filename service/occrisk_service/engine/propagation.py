@@ -110,24 +110,59 @@ def propagate(model: MotionModel, uncertainty: Uncertainty, controls: FloatArray
     u_all = np.asarray(controls, dtype=float)
     if u_all.ndim != 2 or u_all.shape[1] != model.n_control:
         raise ValueError(f"controls must have shape (T, {model.n_control}), got {u_all.shape}")
+    return propagate_many(model, uncertainty, u_all[None])[0]
+
+
+def propagate_many(
+    model: MotionModel, uncertainty: Uncertainty, controls: FloatArray
+) -> list[Belief]:
+    """:func:`propagate` for C control sequences of the same length at once.
+
+    Each belief equals that of :func:`propagate` for its controls alone, bit for bit:
+    the (n+p) x (n+p) products are stacked (one product per matrix, as alone), and the
+    means of a model that is not ``elementwise`` are stepped one candidate at a time.
+
+    Parameters
+    ----------
+    model : MotionModel
+    uncertainty : Uncertainty
+    controls : ndarray, shape (C, T, m)
+
+    Returns
+    -------
+    list of Belief
+        One per candidate, in order.
+    """
+    u_all = np.asarray(controls, dtype=float)
+    if u_all.ndim != 3 or u_all.shape[2] != model.n_control:
+        raise ValueError(f"controls must have shape (C, T, {model.n_control}), got {u_all.shape}")
+    count, steps = u_all.shape[:2]
     n, p = model.n_state, uncertainty.parameter_mean.shape[0]
-    steps = u_all.shape[0]
-    means = np.empty((steps + 1, n))
-    covs = np.empty((steps + 1, n + p, n + p))
-    means[0] = uncertainty.mean0
-    covs[0] = 0.0
-    covs[0, :n, :n] = uncertainty.cov0
-    covs[0, n:, n:] = uncertainty.parameter_cov
-    theta = uncertainty.parameter_mean[None, :]
-    f = np.eye(n + p)
+    means = np.empty((count, steps + 1, n))
+    covs = np.empty((count, steps + 1, n + p, n + p))
+    means[:, 0] = uncertainty.mean0
+    covs[:, 0] = 0.0
+    covs[:, 0, :n, :n] = uncertainty.cov0
+    covs[:, 0, n:, n:] = uncertainty.parameter_cov
+    theta = np.broadcast_to(uncertainty.parameter_mean, (count, p))
+    f = np.broadcast_to(np.eye(n + p), (count, n + p, n + p)).copy()
     for t in range(steps):
-        x, u = means[t][None, :], u_all[t][None, :]
+        x, u = means[:, t], u_all[:, t]
         jac = model.jacobians(x, u, theta)
-        f[:n, :n] = jac.state[0]
-        f[:n, n:] = jac.parameters[0]
-        v = jac.control[0]
-        cov = f @ covs[t] @ f.T
-        cov[:n, :n] += v @ uncertainty.control_noise @ v.T + uncertainty.process_noise
-        covs[t + 1] = 0.5 * (cov + cov.T)
-        means[t + 1] = model.step(x, u, theta)[0]
-    return Belief(means, covs[:, :n, :n].copy(), covs[:, :n, n:].copy(), exact=model.linear)
+        f[:, :n, :n] = jac.state
+        f[:, :n, n:] = jac.parameters
+        v = jac.control
+        cov = f @ covs[:, t] @ f.transpose(0, 2, 1)
+        cov[:, :n, :n] += (
+            v @ uncertainty.control_noise @ v.transpose(0, 2, 1) + uncertainty.process_noise
+        )
+        covs[:, t + 1] = 0.5 * (cov + cov.transpose(0, 2, 1))
+        if model.elementwise:
+            means[:, t + 1] = model.step(x, u, theta)
+        else:
+            for c in range(count):
+                means[c, t + 1] = model.step(x[c : c + 1], u[c : c + 1], theta[:1])[0]
+    return [
+        Belief(means[c], covs[c, :, :n, :n].copy(), covs[c, :, :n, n:].copy(), exact=model.linear)
+        for c in range(count)
+    ]

@@ -17,8 +17,9 @@ drawn once per trajectory, is the estimate of record.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Hashable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,15 +32,22 @@ from .gaussian import covariance_factor
 from .geometry import PosedRobot, sampled_collisions_counted
 from .intervals import clopper_pearson_upper, wilson_interval
 from .motion import MotionModel
-from .obstacles import Obstacle, analytic_collisions, relative_position
-from .propagation import Belief, Uncertainty, propagate
-from .sampling import MomentAccumulator, StreamDraws, simulate
+from .obstacles import (
+    AnalyticCase,
+    AnalyticCollision,
+    Obstacle,
+    analytic_collisions_many,
+    relative_position,
+)
+from .propagation import Belief, Uncertainty, propagate, propagate_many
+from .sampling import MomentAccumulator, StreamDraws, chunk_moments, simulate_many
 from .sensors import RangeBearingSensor, range_bearing
 from .shapes import Circle, Shape
 from .streams import BLOCK_SAMPLES, OBSTACLE, Streams
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
 
 UNION_BOUND_METHOD = (
     "union bound: min(1, sum over states and objects of the per-step analytic "
@@ -74,10 +82,12 @@ class Robot:
 
 @dataclass(frozen=True, eq=False)
 class Grid:
-    """An occupancy grid with the id the caller gave it."""
+    """An occupancy grid with the id the caller gave it and, if known, which of its cells
+    were unknown to the mapper (ROS -1; array (height, width) of bool), for warnings."""
 
     id: str
     grid: grid_mod.OccupancyGrid
+    unknown: NDArray[np.bool_] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,10 +101,29 @@ class Sensor:
 @dataclass(frozen=True)
 class MonteCarloOptions:
     """``samples`` trajectories, every random stream derived from ``seed``
-    (:class:`streams.Streams`)."""
+    (:class:`streams.Streams`); the first ``return_samples`` of them (K, 0 <= K <=
+    samples) are returned whole with their first collisions
+    (:attr:`MonteCarloSummary.trajectories`). K changes no other number.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``samples`` < 1 or ``return_samples`` is not in [0, samples] (``loc``
+        ``("monte_carlo", field)``).
+    """
 
     samples: int
     seed: int
+    return_samples: int = 0
+
+    def __post_init__(self) -> None:
+        if self.samples < 1:
+            raise InvalidInputError(f"must be >= 1, got {self.samples}", ("monte_carlo", "samples"))
+        if not 0 <= self.return_samples <= self.samples:
+            raise InvalidInputError(
+                f"must be in [0, samples = {self.samples}], got {self.return_samples}",
+                ("monte_carlo", "return_samples"),
+            )
 
 
 @dataclass(frozen=True)
@@ -205,11 +234,35 @@ def decide(upper: float, upper_is_true: bool, monte_carlo_upper: float | None) -
 
 @dataclass(frozen=True)
 class MonteCarloSummary:
+    """What the Monte Carlo run of one candidate saw, besides its collision counts.
+
+    Attributes
+    ----------
+    samples, seed : int
+        As asked (:class:`MonteCarloOptions`).
+    mean : array (T+1, n)
+        Sample mean of the states at t = 0..T.
+    cov : array (T+1, n, n)
+        Unbiased sample covariance of the states.
+    fcl_queries : int
+        Sampled pairs that FCL decided (0 unless a shape is non-convex).
+    trajectories : array (K, T+1, n) or None
+        The first K = ``return_samples`` sampled trajectories (states in the model's
+        units), None when K = 0.
+    first_collisions : list of (int, str) or None
+        For each of those K trajectories, its first collision as (state index t in
+        0..T, object id), or None if it never collides. Objects are obstacles and grids
+        by id; when several are hit at that first state, the first in world order
+        (obstacles, then grids) is named.
+    """
+
     samples: int
     seed: int
     mean: FloatArray
     cov: FloatArray
     fcl_queries: int
+    trajectories: FloatArray | None = None
+    first_collisions: list[tuple[int, str] | None] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -251,7 +304,11 @@ def predict(robot: Robot, controls: FloatArray, sensors: Sequence[Sensor]) -> Pr
         If the belief overflows, or a landmark sits on a mean position (``loc``
         ``("sensors", i, "landmarks")``).
     """
-    belief = propagate(robot.model, robot.uncertainty, controls)
+    return _report_of(robot, propagate(robot.model, robot.uncertainty, controls), sensors)
+
+
+def _report_of(robot: Robot, belief: Belief, sensors: Sequence[Sensor]) -> PropagationReport:
+    """:func:`predict`'s checks and measurements for a propagated belief."""
     if not (np.all(np.isfinite(belief.mean)) and np.all(np.isfinite(belief.cov))):
         raise InvalidInputError(
             "the belief overflowed to a non-finite value; check the magnitudes of the "
@@ -296,9 +353,12 @@ def poses_of(robot: Robot, states: FloatArray) -> FloatArray:
     Returns
     -------
     array (N, T+1, 3)
-        (x, y, heading) in m, m, rad; heading 0 for models without one.
+        (x, y, heading) in m, m, rad; heading 0 for models without one. ``states``
+        itself when its states are (x, y, heading) already (no copy).
     """
     h = robot.model.heading_index
+    if h == 2 and states.shape[-1] == 3:
+        return states
     heading = states[..., h] if h is not None else np.zeros(states.shape[:-1])
     return np.concatenate([states[..., :2], heading[..., None]], axis=-1)
 
@@ -311,8 +371,20 @@ class World:
     grids: tuple[Grid, ...] = ()
 
 
+@dataclass(frozen=True, eq=False)
+class Candidate:
+    """One candidate trajectory of a batch: a robot and its controls (T, m)."""
+
+    robot: Robot
+    controls: FloatArray
+
+
 #: Sample-states per Monte Carlo chunk: peak memory is set by this, not by the samples.
 CHUNK_STATES = 1 << 17
+#: A batch simulates and tests the same chunk of several candidates at once, up to this
+#: many times :data:`CHUNK_STATES` sample-states in all (its peak memory is that many
+#: times a single run's).
+BATCH_CHUNK_FACTOR = 2
 
 
 def chunk_samples(steps: int) -> int:
@@ -320,87 +392,6 @@ def chunk_samples(steps: int) -> int:
     blocks, about :data:`CHUNK_STATES` sample-states."""
     blocks = max(1, CHUNK_STATES // ((steps + 1) * BLOCK_SAMPLES))
     return blocks * BLOCK_SAMPLES
-
-
-@dataclass
-class _Counts:
-    """Collision counts of a Monte Carlo run, per object and state and per trajectory."""
-
-    obstacles: list[IntArray]
-    grids: list[IntArray]
-    any_hit: int = 0
-
-
-def _monte_carlo_series(counts: IntArray, n: int) -> tuple[FloatArray, FloatArray]:
-    return counts / n, wilson_interval(counts, n)
-
-
-def _overflowed(what: str) -> InvalidInputError:
-    return InvalidInputError(
-        f"{what} overflowed to non-finite values; check the magnitudes of the controls, dt, "
-        "noise and parameters",
-        ("controls",),
-    )
-
-
-def monte_carlo_run(
-    robot: Robot,
-    controls: FloatArray,
-    world: World,
-    options: MonteCarloOptions,
-    progress: Callable[[float], None] | None = None,
-    deadline: Deadline | None = None,
-) -> tuple[_Counts, MonteCarloSummary]:
-    """Sample whole trajectories in chunks and count collisions.
-
-    Every static quantity (initial state, parameters, each obstacle's centre, each
-    grid's cells) is drawn once per trajectory from its own stream
-    (:class:`streams.Streams`); control and process noise anew at every step. Peak
-    memory is set by :func:`chunk_samples`, whatever ``options.samples``.
-    """
-    n, steps = options.samples, controls.shape[0]
-    streams = Streams(options.seed)
-    counts = _Counts(
-        [np.zeros(steps + 1, dtype=np.int64) for _ in world.obstacles],
-        [np.zeros(steps + 1, dtype=np.int64) for _ in world.grids],
-    )
-    centre_factors = [covariance_factor(o.cov) for o in world.obstacles]
-    grid_seeds = [streams.grid_seed(g.id) for g in world.grids]
-    moments = MomentAccumulator()
-    fcl_queries = 0
-    size = chunk_samples(steps)
-    for start in range(0, n, size):
-        check_deadline(deadline)
-        stop = min(n, start + size)
-        states, _ = simulate(
-            robot.model, robot.uncertainty, controls, StreamDraws(streams, start, stop)
-        )
-        if not np.all(np.isfinite(states)):
-            raise _overflowed("sampled states")
-        moments.add(states)
-        poses = poses_of(robot, states)
-        posed = PosedRobot(robot.shape, poses)
-        any_hit = np.zeros(stop - start, dtype=bool)
-        for obstacle, factor, total in zip(
-            world.obstacles, centre_factors, counts.obstacles, strict=True
-        ):
-            z = streams.standard_normal(OBSTACLE, start, stop, 2, obstacle.id)
-            found = sampled_collisions_counted(posed, obstacle.shape, obstacle.mean + z @ factor.T)
-            hits = found.hits
-            fcl_queries += found.fcl_queries
-            total += hits.sum(axis=0)
-            any_hit |= hits.any(axis=1)
-        for g, seed, total in zip(world.grids, grid_seeds, counts.grids, strict=True):
-            hits = grid_mod.sample_grid_collisions(g.grid, robot.shape, poses, seed, start)
-            total += hits.sum(axis=0)
-            any_hit |= hits.any(axis=1)
-        counts.any_hit += int(any_hit.sum())
-        if progress:
-            progress(stop / n)
-    mean, cov = moments.result()
-    if not np.all(np.isfinite(cov)):
-        raise _overflowed("the sample covariance")
-    return counts, MonteCarloSummary(n, options.seed, mean, cov, fcl_queries)
 
 
 def assess(
@@ -429,40 +420,210 @@ def assess(
     deadline : Deadline, optional
         Checked between objects and Monte Carlo chunks (DeadlineExceededError).
     """
-    obstacles, grids = world.obstacles, world.grids
-    prediction = predict(robot, controls, sensors)
-    belief = prediction.belief
-    turns = robot.model.heading_index is not None
-    relative = [relative_position(belief.position_mean, belief.position_cov, o) for o in obstacles]
     try:
-        analytic = analytic_collisions(
-            robot.shape,
-            [mean for mean, _ in relative],
-            [cov for _, cov in relative],
-            list(obstacles),
-            robot_turns=turns,
-        )
-    except InvalidInputError as exc:
-        raise InvalidInputError(
-            f"relative position to this obstacle: {exc.message}", ("obstacles", *exc.loc)
-        ) from None
-    obstacle_analytic = [(m, c, a) for (m, c), a in zip(relative, analytic, strict=True)]
-    pose_mean, pose_cov = pose_moments(robot, belief)
-    grid_analytic = []
-    for g in grids:
-        check_deadline(deadline)
-        grid_analytic.append(
-            grid_mod.p_collision_gaussian(g.grid, robot.shape, pose_mean, pose_cov)
-        )
+        return _assess_all(
+            [Candidate(robot, controls)], world, sensors, monte_carlo, progress, deadline
+        )[0]
+    except _CandidateError as exc:
+        raise exc.error from None
 
+
+def assess_batch(
+    candidates: Sequence[Candidate],
+    world: World = World(),
+    *,
+    sensors: Sequence[Sensor] = (),
+    monte_carlo: MonteCarloOptions | None = None,
+    progress: Callable[[float], None] | None = None,
+    deadline: Deadline | None = None,
+) -> list[RiskReport]:
+    """:func:`assess` for many candidates against one world, evaluated together.
+
+    Every candidate's report is identical, bit for bit, to :func:`assess` of that
+    candidate alone with the same world and options: the candidates share their common
+    random numbers (drawn once per chunk of samples: the same seed gives every
+    candidate the same initial states, parameters, noise and world draws) and are
+    vectorized together only where each one's numbers come out as alone (elementwise
+    work; the analytic disc integrals, whose rows are independent; the same Monte
+    Carlo chunks, each candidate's sample moments and counts reduced on its own).
+
+    Parameters
+    ----------
+    candidates : sequence of Candidate
+    world, sensors, monte_carlo, progress, deadline
+        As :func:`assess`; ``progress`` reports the batch's completed fraction.
+
+    Returns
+    -------
+    list of RiskReport
+        In the order of ``candidates``.
+
+    Raises
+    ------
+    InvalidInputError
+        For candidate k, with ``loc`` ``("candidates", k, *loc)``, ``loc`` as
+        :func:`assess` would give.
+    """
+    try:
+        return _assess_all(candidates, world, sensors, monte_carlo, progress, deadline)
+    except _CandidateError as exc:
+        loc = ("candidates", exc.index, *exc.error.loc)
+        raise InvalidInputError(exc.error.message, loc) from None
+
+
+class _CandidateError(Exception):
+    """An InvalidInputError of candidate ``index`` (unwrapped at the public edge)."""
+
+    def __init__(self, index: int, error: InvalidInputError) -> None:
+        super().__init__(error.message)
+        self.index = index
+        self.error = error
+
+
+@contextmanager
+def _of_candidate(index: int) -> Iterator[None]:
+    try:
+        yield
+    except InvalidInputError as exc:
+        raise _CandidateError(index, exc) from None
+
+
+def _groups(keys: Sequence[Hashable]) -> list[list[int]]:
+    """Indices grouped by equal key, groups in order of first appearance."""
+    out: dict[Hashable, list[int]] = {}
+    for i, key in enumerate(keys):
+        out.setdefault(key, []).append(i)
+    return list(out.values())
+
+
+def _assess_all(
+    candidates: Sequence[Candidate],
+    world: World,
+    sensors: Sequence[Sensor],
+    monte_carlo: MonteCarloOptions | None,
+    progress: Callable[[float], None] | None,
+    deadline: Deadline | None,
+) -> list[RiskReport]:
+    predictions = _predict_all(candidates, sensors)
+    obstacle_analytic = _obstacle_analytic(candidates, predictions, world.obstacles)
+    grid_analytic = _grid_analytic(candidates, predictions, world.grids, deadline)
+    sampled: list[_Sampled | None] = [None] * len(candidates)
+    if monte_carlo is not None:
+        sampled = list(_monte_carlo_all(candidates, world, monte_carlo, progress, deadline))
+    # Whether each grid has a possibly occupied cell: once, not once per candidate.
+    occupied = [bool(np.any(g.grid.probabilities > 0)) for g in world.grids]
+    return [
+        _report(world, occupied, *parts)
+        for parts in zip(predictions, obstacle_analytic, grid_analytic, sampled, strict=True)
+    ]
+
+
+def _grid_analytic(
+    candidates: Sequence[Candidate],
+    predictions: Sequence[PropagationReport],
+    grids: Sequence[Grid],
+    deadline: Deadline | None,
+) -> list[list[FloatArray]]:
+    """Each grid's Gaussian rule (:func:`grid.p_collision_gaussian`) for every candidate:
+    one call per grid and robot shape, with the steps of all its candidates stacked (a
+    step's estimate depends only on its own mean and covariance)."""
+    moments = [
+        pose_moments(c.robot, p.belief) for c, p in zip(candidates, predictions, strict=True)
+    ]
+    out: list[list[FloatArray]] = [[] for _ in candidates]
+    keys = [(id(c.robot.shape), m[0].shape[1]) for c, m in zip(candidates, moments, strict=True)]
+    for group in _groups(keys):
+        shape = candidates[group[0]].robot.shape
+        means = np.concatenate([moments[k][0] for k in group])
+        covs = np.concatenate([moments[k][1] for k in group])
+        ends = np.cumsum([moments[k][0].shape[0] for k in group])[:-1]
+        for g in grids:
+            check_deadline(deadline)
+            try:
+                values = np.split(grid_mod.p_collision_gaussian(g.grid, shape, means, covs), ends)
+            except InvalidInputError:
+                # Find the candidate at fault, one by one.
+                for k in group:
+                    with _of_candidate(k):
+                        grid_mod.p_collision_gaussian(g.grid, shape, *moments[k])
+                raise
+            for k, value in zip(group, values, strict=True):
+                out[k].append(value)
+    return out
+
+
+def _predict_all(
+    candidates: Sequence[Candidate], sensors: Sequence[Sensor]
+) -> list[PropagationReport]:
+    """:func:`predict` of every candidate; one propagation per robot and horizon."""
+    beliefs: dict[int, Belief] = {}
+    for group in _groups([(id(c.robot), c.controls.shape) for c in candidates]):
+        robot = candidates[group[0]].robot
+        controls = np.stack([candidates[k].controls for k in group])
+        found = propagate_many(robot.model, robot.uncertainty, controls)
+        beliefs.update(zip(group, found, strict=True))
+    out = []
+    for k, c in enumerate(candidates):
+        with _of_candidate(k):
+            out.append(_report_of(c.robot, beliefs[k], sensors))
+    return out
+
+
+_ObstacleAnalytic = tuple[FloatArray, FloatArray, AnalyticCollision]
+
+
+def _obstacle_analytic(
+    candidates: Sequence[Candidate],
+    predictions: Sequence[PropagationReport],
+    obstacles: Sequence[Obstacle],
+) -> list[list[_ObstacleAnalytic]]:
+    """Relative positions and analytic probabilities of every (candidate, obstacle);
+    the disc integrals of all candidates in one vectorized call."""
+    relative = [
+        [relative_position(p.belief.position_mean, p.belief.position_cov, o) for o in obstacles]
+        for p in predictions
+    ]
+    cases = [
+        AnalyticCase(
+            c.robot.shape,
+            [mean for mean, _ in rel],
+            [cov for _, cov in rel],
+            robot_turns=c.robot.model.heading_index is not None,
+        )
+        for c, rel in zip(candidates, relative, strict=True)
+    ]
+    try:
+        analytic = analytic_collisions_many(cases, list(obstacles))
+    except InvalidInputError as exc:
+        index, *loc = exc.loc
+        assert isinstance(index, int)
+        error = InvalidInputError(
+            f"relative position to this obstacle: {exc.message}", ("obstacles", *loc)
+        )
+        raise _CandidateError(index, error) from None
+    return [
+        [(m, c, a) for (m, c), a in zip(rel, values, strict=True)]
+        for rel, values in zip(relative, analytic, strict=True)
+    ]
+
+
+def _report(
+    world: World,
+    occupied: list[bool],
+    prediction: PropagationReport,
+    obstacle_analytic: list[_ObstacleAnalytic],
+    grid_analytic: list[FloatArray],
+    sampled: _Sampled | None,
+) -> RiskReport:
+    """One candidate's report from its analytic and Monte Carlo results."""
+    obstacles, grids = world.obstacles, world.grids
+    belief = prediction.belief
     # A grid term is an estimate: raised by its error allowance it bounds the true value.
     # A grid with no possibly occupied cell is exactly 0 and needs none.
     terms = [a.value for _, _, a in obstacle_analytic]
     terms += [
-        np.minimum(1.0, value + grid_mod.GAUSSIAN_ABS_ERROR_ALLOWANCE)
-        if np.any(g.grid.probabilities > 0)
-        else value
-        for g, value in zip(grids, grid_analytic, strict=True)
+        np.minimum(1.0, value + grid_mod.GAUSSIAN_ABS_ERROR_ALLOWANCE) if possible else value
+        for possible, value in zip(occupied, grid_analytic, strict=True)
     ]
     upper = float(min(1.0, sum(float(np.sum(t)) for t in terms))) if terms else 0.0
     lower_terms = [a.value for _, _, a in obstacle_analytic if a.kind == "exact"]
@@ -474,14 +635,9 @@ def assess(
     summary = None
     trajectory_mc: tuple[float, tuple[float, float]] | None = None
     mc_upper: float | None = None
-    if monte_carlo is not None:
-        n = monte_carlo.samples
-        counts, summary = monte_carlo_run(robot, controls, world, monte_carlo, progress, deadline)
-        obstacle_mc = [_monte_carlo_series(c, n) for c in counts.obstacles]
-        grid_mc = [_monte_carlo_series(c, n) for c in counts.grids]
-        lo, hi = wilson_interval(counts.any_hit, n)
-        trajectory_mc = (counts.any_hit / n, (float(lo), float(hi)))
-        mc_upper = float(clopper_pearson_upper(counts.any_hit, n, DECISION_LEVEL))
+    if sampled is not None:
+        obstacle_mc, grid_mc = list(sampled.obstacles), list(sampled.grids)
+        trajectory_mc, mc_upper, summary = sampled.trajectory, sampled.upper, sampled.summary
 
     note = "" if belief.exact else LINEARIZED_NOTE
     obstacle_risks = []
@@ -509,7 +665,7 @@ def assess(
         )
         for g, value, mc in zip(grids, grid_analytic, grid_mc, strict=True)
     ]
-    estimated_grids = any(np.any(g.grid.probabilities > 0) for g in grids)
+    estimated_grids = any(occupied)
     trajectory = TrajectoryRisk(
         upper,
         UNION_BOUND_METHOD + note,
@@ -529,3 +685,242 @@ def assess(
         trajectory,
         summary,
     )
+
+
+# --------------------------------------------------------------------------- Monte Carlo
+
+
+@dataclass(frozen=True)
+class _Sampled:
+    """One candidate's Monte Carlo results: per-state fractions with their Wilson
+    intervals for each obstacle and grid, the trajectory fraction with its interval and
+    its one-sided upper bound, and the summary."""
+
+    obstacles: list[tuple[FloatArray, FloatArray]]
+    grids: list[tuple[FloatArray, FloatArray]]
+    trajectory: tuple[float, tuple[float, float]]
+    upper: float
+    summary: MonteCarloSummary
+
+
+class _Run:
+    """One candidate's Monte Carlo state, filled chunk by chunk: hit counts per object
+    (obstacles, then grids) and state, trajectories with any hit, sample moments, FCL
+    queries, and the first K trajectories with their first collisions (state index,
+    object index)."""
+
+    def __init__(self, objects: int, steps: int, n_state: int, keep: int) -> None:
+        self.counts = np.zeros((objects, steps + 1), dtype=np.int64)
+        self.any_hit = 0
+        self.moments = MomentAccumulator()
+        self.fcl_queries = 0
+        self.kept = np.empty((keep, steps + 1, n_state))
+        self.first_state = np.full(keep, steps + 1, dtype=np.int64)  # T+1: none yet
+        self.first_object = np.full(keep, -1, dtype=np.int64)
+
+    def first_hits(self, obj: int, hits: BoolArray, start: int) -> None:
+        """Record object ``obj``'s hits (N, T+1) of the chunk from sample ``start`` as the
+        first collision of kept trajectories that had none before that state."""
+        rows = min(self.kept.shape[0] - start, hits.shape[0])
+        if rows <= 0:
+            return
+        mine = hits[:rows]
+        first = np.where(mine.any(axis=1), mine.argmax(axis=1), hits.shape[1])
+        earlier = np.flatnonzero(first < self.first_state[start : start + rows])
+        # Strictly earlier only: at a tie the object first in world order keeps it.
+        self.first_state[start + earlier] = first[earlier]
+        self.first_object[start + earlier] = obj
+
+    def summary(self, ids: list[str], options: MonteCarloOptions) -> MonteCarloSummary:
+        mean, cov = self.moments.result()
+        if not np.all(np.isfinite(cov)):
+            raise _overflowed("the sample covariance")
+        steps = self.kept.shape[1] - 1
+        first: list[tuple[int, str] | None] = [
+            None if t > steps else (int(t), ids[j])
+            for t, j in zip(self.first_state, self.first_object, strict=True)
+        ]
+        kept = self.kept if options.return_samples else None
+        return MonteCarloSummary(
+            options.samples, options.seed, mean, cov, self.fcl_queries, kept, first
+        )
+
+
+def _overflowed(what: str) -> InvalidInputError:
+    return InvalidInputError(
+        f"{what} overflowed to non-finite values; check the magnitudes of the controls, dt, "
+        "noise and parameters",
+        ("controls",),
+    )
+
+
+def _parts(items: list[int], most: int) -> list[list[int]]:
+    """``items`` in consecutive parts of near-equal size, at most ``most`` each."""
+    count = -(-len(items) // max(1, most))
+    size = -(-len(items) // count)
+    return [items[i : i + size] for i in range(0, len(items), size)]
+
+
+def _monte_carlo_all(
+    candidates: Sequence[Candidate],
+    world: World,
+    options: MonteCarloOptions,
+    progress: Callable[[float], None] | None,
+    deadline: Deadline | None,
+) -> list[_Sampled]:
+    """Sample whole trajectories in chunks and count collisions, for every candidate.
+
+    Every static quantity (initial state, parameters, each obstacle's centre, each
+    grid's cells) is drawn once per trajectory from its own stream
+    (:class:`streams.Streams`); control and process noise anew at every step. The
+    draws of a chunk are made once and shared by the candidates (common random
+    numbers). Candidates with the same horizon share chunks; those with the same robot
+    are simulated and tested together, at most ``BATCH_CHUNK_FACTOR`` chunks' worth of
+    sample-states at once. Peak memory is set by :func:`chunk_samples`, whatever
+    ``options.samples``.
+    """
+    n = options.samples
+    streams = Streams(options.seed)
+    centre_factors = [covariance_factor(o.cov) for o in world.obstacles]
+    grid_seeds = [streams.grid_seed(g.id) for g in world.grids]
+    objects = len(world.obstacles) + len(world.grids)
+    runs = [
+        _Run(objects, c.controls.shape[0], c.robot.model.n_state, options.return_samples)
+        for c in candidates
+    ]
+    done = 0  # sample-trajectories of all candidates
+    for group in _groups([c.controls.shape[0] for c in candidates]):
+        steps = candidates[group[0]].controls.shape[0]
+        size = chunk_samples(steps)
+        for start in range(0, n, size):
+            check_deadline(deadline)
+            stop = min(n, start + size)
+            draws = StreamDraws(streams, start, stop, steps)
+            centres = [
+                o.mean + draws.once(OBSTACLE, 2, o.id) @ factor.T
+                for o, factor in zip(world.obstacles, centre_factors, strict=True)
+            ]
+            most = BATCH_CHUNK_FACTOR * CHUNK_STATES // ((stop - start) * (steps + 1))
+            for same_robot in _groups([id(candidates[k].robot) for k in group]):
+                for part in _parts([group[k] for k in same_robot], most):
+                    _chunk(candidates, part, runs, world, draws, centres, grid_seeds)
+            done += (stop - start) * len(group)
+            if progress:
+                progress(done / (n * len(candidates)))
+    ids = [o.id for o in world.obstacles] + [g.id for g in world.grids]
+    summaries = []
+    for k, run in enumerate(runs):
+        with _of_candidate(k):
+            summaries.append(run.summary(ids, options))
+    # The intervals of all candidates in one call each (they are elementwise).
+    counts = np.concatenate([run.counts.reshape(-1) for run in runs])
+    fractions, intervals = counts / n, wilson_interval(counts, n)
+    any_hit = np.array([run.any_hit for run in runs])
+    trajectory_ci = wilson_interval(any_hit, n)
+    uppers = clopper_pearson_upper(any_hit, n, DECISION_LEVEL)
+    out, offset = [], 0
+    for k, (run, summary) in enumerate(zip(runs, summaries, strict=True)):
+        t1 = run.counts.shape[1]
+        rows = [slice(offset + j * t1, offset + (j + 1) * t1) for j in range(objects)]
+        series = [(fractions[r], intervals[r]) for r in rows]
+        offset += objects * t1
+        lo, hi = trajectory_ci[k]
+        out.append(
+            _Sampled(
+                series[: len(world.obstacles)],
+                series[len(world.obstacles) :],
+                (run.any_hit / n, (float(lo), float(hi))),
+                float(uppers[k]),
+                summary,
+            )
+        )
+    return out
+
+
+def _chunk(
+    candidates: Sequence[Candidate],
+    part: list[int],
+    runs: list[_Run],
+    world: World,
+    draws: StreamDraws,
+    centres: list[FloatArray],
+    grid_seeds: list[int],
+) -> None:
+    """One chunk of samples of the candidates ``part`` (same robot and horizon),
+    simulated and tested together; counts reduced per candidate."""
+    robot = candidates[part[0]].robot
+    controls = np.stack([candidates[k].controls for k in part])
+    states, _ = simulate_many(robot.model, robot.uncertainty, controls, draws)
+    count, size, t1 = states.shape[:3]
+    start = draws.start
+    means, scatters = chunk_moments(states)
+    for c, k in enumerate(part):
+        # A non-finite state makes the mean non-finite: no separate pass to find it.
+        if not np.all(np.isfinite(means[c])):
+            raise _CandidateError(k, _overflowed("sampled states"))
+        runs[k].moments.add_moments(size, means[c], scatters[c])
+        keep = min(runs[k].kept.shape[0], draws.stop) - start
+        if keep > 0:
+            runs[k].kept[start : start + keep] = states[c, :keep]
+    # (C N, T+1, n): a view (C and N are adjacent in the layout of simulate_many).
+    flat = states.transpose(2, 0, 1, 3).reshape(t1, count * size, -1).transpose(1, 0, 2)
+    poses = poses_of(robot, flat)
+    blocks = [slice(c * size, (c + 1) * size) for c in range(count)]
+    union = np.zeros((count * size, t1), dtype=bool)  # any object hit
+    # Hits per candidate and state as one product: float32 sums of 0/1 are exact integers
+    # below 2**24 samples (a chunk holds far fewer), in any order.
+    ones = np.ones(size, dtype=np.float32)
+    for j, hits in enumerate(
+        _object_hits(robot, part, runs, world, poses, blocks, draws, centres, grid_seeds)
+    ):
+        per_candidate = (ones @ hits.reshape(count, size, t1).astype(np.float32)).astype(np.int64)
+        union |= hits
+        for c, k in enumerate(part):
+            runs[k].counts[j] += per_candidate[c]
+            runs[k].first_hits(j, hits[blocks[c]], start)
+    trajectories = np.count_nonzero(union.reshape(count, size, t1).any(axis=2), axis=1)
+    for c, k in enumerate(part):
+        runs[k].any_hit += int(trajectories[c])
+
+
+def _object_hits(
+    robot: Robot,
+    part: list[int],
+    runs: list[_Run],
+    world: World,
+    poses: FloatArray,
+    blocks: list[slice],
+    draws: StreamDraws,
+    centres: list[FloatArray],
+    grid_seeds: list[int],
+) -> Iterator[BoolArray]:
+    """Collision indicators (C N, T+1) of the candidates ``part`` at ``poses`` with each
+    object in world order (obstacles, then grids); FCL queries counted per candidate."""
+    count = len(part)
+    together: PosedRobot | None = None
+    alone: list[PosedRobot] | None = None
+    for obstacle, centre in zip(world.obstacles, centres, strict=True):
+        if robot.shape.is_convex and obstacle.shape.is_convex:
+            # Elementwise per pose and no FCL query to count: every candidate at once.
+            if together is None:
+                together = PosedRobot(robot.shape, poses)
+            yield sampled_collisions_counted(
+                together, obstacle.shape, np.tile(centre, (count, 1))
+            ).hits
+            continue
+        if alone is None:
+            alone = [PosedRobot(robot.shape, poses[b]) for b in blocks]
+        hits = np.empty(poses.shape[:2], dtype=bool)
+        for c, k in enumerate(part):
+            found = sampled_collisions_counted(alone[c], obstacle.shape, centre)
+            runs[k].fcl_queries += found.fcl_queries
+            hits[blocks[c]] = found.hits
+        yield hits
+    for g, seed in zip(world.grids, grid_seeds, strict=True):
+        hits = np.empty(poses.shape[:2], dtype=bool)
+        for b in blocks:
+            # Row r of a block is world sample start + r: one call per candidate.
+            hits[b] = grid_mod.sample_grid_collisions(
+                g.grid, robot.shape, poses[b], seed, draws.start
+            )
+        yield hits

@@ -10,7 +10,7 @@ trajectory; aleatoric noise (control noise M, process noise Q) anew at every ste
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from .gaussian import covariance_factor
 from .motion import MotionModel
 from .propagation import Uncertainty
-from .streams import CONTROL_NOISE, INITIAL_STATE, PARAMETERS, PROCESS_NOISE, StepNoise, Streams
+from .streams import CONTROL_NOISE, INITIAL_STATE, PARAMETERS, PROCESS_NOISE, Streams
 
 FloatArray = NDArray[np.float64]
 
@@ -49,23 +49,56 @@ class GeneratorDraws:
         return lambda width: self.rng.standard_normal((self.n, width))
 
 
-@dataclass(frozen=True)
+@dataclass(eq=False)
 class StreamDraws:
-    """Samples [start, stop) of a run, each role from its own stream (:mod:`streams`)."""
+    """Samples [start, stop) of a run with ``steps`` controls, each role from its own
+    stream (:mod:`streams`).
+
+    Every draw is made once and kept: a batch of candidates (same seed, samples and
+    steps) shares one object per chunk, so its common random numbers are drawn once, not
+    once per candidate. Each block's per-step noise is drawn for all steps in one call
+    (:meth:`streams.Streams.step_normals`), the same numbers as step by step.
+    """
 
     streams: Streams
     start: int
     stop: int
+    steps: int
+    _kept: dict[tuple[int, int, str | None, bool], FloatArray] = field(
+        default_factory=dict, repr=False
+    )
 
     @property
     def n(self) -> int:
         return self.stop - self.start
 
-    def once(self, role: int, width: int) -> FloatArray:
-        return self.streams.standard_normal(role, self.start, self.stop, width)
+    def once(self, role: int, width: int, object_id: str | None = None) -> FloatArray:
+        """Standard normals (n, width) of ``role`` (and object), one row per sample."""
+        key = (role, width, object_id, False)
+        if key not in self._kept:
+            self._kept[key] = self.streams.standard_normal(
+                role, self.start, self.stop, width, object_id
+            )
+        return self._kept[key]
+
+    def all_steps(self, role: int, width: int) -> FloatArray:
+        """Standard normals (steps, n, width) of a per-step role; ``[t]`` is step t's."""
+        key = (role, width, None, True)
+        if key not in self._kept:
+            self._kept[key] = self.streams.step_normals(
+                role, self.start, self.stop, self.steps, width
+            )
+        return self._kept[key]
 
     def per_step(self, role: int) -> Callable[[int], FloatArray]:
-        return StepNoise.of(self.streams, role, self.start, self.stop).next
+        taken = 0
+
+        def next_step(width: int) -> FloatArray:
+            nonlocal taken
+            taken += 1
+            return self.all_steps(role, width)[taken - 1]
+
+        return next_step
 
 
 def sample_trajectories(
@@ -110,33 +143,85 @@ def simulate(
     :func:`sample_trajectories`.
     """
     u_all = np.asarray(controls, dtype=float)
-    if u_all.ndim != 2 or u_all.shape[1] != model.n_control:
+    if u_all.ndim != 2:
         raise ValueError(f"controls must have shape (T, {model.n_control}), got {u_all.shape}")
-    steps, n, m = u_all.shape[0], model.n_state, model.n_control
+    states, parameters = simulate_many(model, uncertainty, u_all[None], draws)
+    return np.ascontiguousarray(states[0]), parameters
+
+
+def simulate_many(
+    model: MotionModel, uncertainty: Uncertainty, controls: FloatArray, draws: Draws
+) -> tuple[FloatArray, FloatArray]:
+    """Simulate ``draws.n`` trajectories for each of C control sequences, all with the
+    same standard normals (common random numbers).
+
+    Candidate c's states are those :func:`simulate` gives for ``controls[c]`` alone,
+    bit for bit: the noise terms (draws times covariance factors) are computed once,
+    with the shapes of a single run, and shared; the model steps every candidate in
+    one call only when its step is elementwise (``model.elementwise``), otherwise one
+    candidate at a time (a matrix product's rounding may depend on its row count).
+
+    Parameters
+    ----------
+    model : MotionModel
+    uncertainty : Uncertainty
+    controls : array (C, T, m)
+        Commanded controls of each candidate.
+    draws : Draws
+        Standard normals for N trajectories.
+
+    Returns
+    -------
+    states : array (C, N, T+1, n)
+        A view of an array laid out (T+1, n, C, N).
+    parameters : array (N, p)
+        The parameter vector of each trajectory, the same for every candidate.
+    """
+    u_all = np.asarray(controls, dtype=float)
+    if u_all.ndim != 3 or u_all.shape[2] != model.n_control:
+        raise ValueError(f"controls must have shape (C, T, {model.n_control}), got {u_all.shape}")
+    count, steps, n, m = u_all.shape[0], u_all.shape[1], model.n_state, model.n_control
     n_samples = draws.n
-    states = np.empty((n_samples, steps + 1, n))
-    states[:, 0] = (
+    rows = count * n_samples
+    # Step-major and component-major within a step: each step reads and writes whole
+    # contiguous columns, and a candidate's states of one component at one step are a
+    # contiguous row (its sample moments reduce along it).
+    history = np.empty((steps + 1, n, count, n_samples))
+    history[0] = (
         uncertainty.mean0 + draws.once(INITIAL_STATE, n) @ covariance_factor(uncertainty.cov0).T
-    )
+    ).T[:, None, :]
+    flat = history.reshape(steps + 1, n, rows)  # flat[t].T: the (C N, n) states at step t
     p = uncertainty.parameter_mean.shape[0]
     parameters = (
         uncertainty.parameter_mean
         + draws.once(PARAMETERS, p) @ covariance_factor(uncertainty.parameter_cov).T
     )
+    together = model.elementwise or count == 1
+    tiled = np.tile(parameters, (count, 1)) if together and count > 1 else parameters
     control_factor = covariance_factor(uncertainty.control_noise)
     process_factor = covariance_factor(uncertainty.process_noise)
     # Noise-free roles draw nothing, so adding noise elsewhere leaves their streams alone.
     control_noise = draws.per_step(CONTROL_NOISE) if np.any(control_factor) else None
     process_noise = draws.per_step(PROCESS_NOISE) if np.any(process_factor) else None
     for t in range(steps):
-        u = np.broadcast_to(u_all[t], (n_samples, m))
+        u = u_all[:, t, None, :]  # (C, 1, m)
         if control_noise is not None:
             u = u + control_noise(m) @ control_factor.T
-        x = model.step(states[:, t], u, parameters)
+        else:
+            u = np.broadcast_to(u, (count, n_samples, m))
+        if together:
+            x = model.step(flat[t].T, u.reshape(rows, m), tiled)
+        else:
+            x = np.empty((rows, n))
+            for c in range(count):
+                block = slice(c * n_samples, (c + 1) * n_samples)
+                x[block] = model.step(flat[t, :, block].T, u[c], parameters)
+        x_t = x.T.reshape(n, count, n_samples)
         if process_noise is not None:
-            x += process_noise(n) @ process_factor.T
-        states[:, t + 1] = x
-    return states, parameters
+            np.add(x_t, (process_noise(n) @ process_factor.T).T[:, None, :], out=history[t + 1])
+        else:
+            history[t + 1] = x_t
+    return history.transpose(2, 3, 0, 1), parameters
 
 
 def sample_moments(states: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -162,6 +247,33 @@ def sample_moments(states: FloatArray) -> tuple[FloatArray, FloatArray]:
     return mean, cov
 
 
+def chunk_moments(states: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Sample means and centred scatter matrices, per candidate and step, of one chunk.
+
+    Parameters
+    ----------
+    states : array (C, N, T+1, n)
+        Trajectories of C candidates, any memory layout.
+
+    Returns
+    -------
+    mean : array (C, T+1, n)
+        Not finite for a candidate with a state that is not (or whose sum overflowed).
+    scatter : array (C, T+1, n, n)
+        Sum over samples of the outer products of the centred states.
+
+    Notes
+    -----
+    A candidate's numbers do not depend on the other candidates: each sum runs along a
+    contiguous row of its own samples and each scatter is its own matrix product.
+    """
+    # (C, T+1, n, N): samples last, a copy (centred in place below).
+    x = np.array(states.transpose(0, 2, 3, 1), order="C")
+    mean = x.mean(axis=-1)
+    x -= mean[..., None]
+    return mean, x @ x.transpose(0, 1, 3, 2)
+
+
 class MomentAccumulator:
     """Sample mean and covariance per step of trajectories added chunk by chunk.
 
@@ -177,11 +289,12 @@ class MomentAccumulator:
 
     def add(self, states: FloatArray) -> None:
         """Add trajectories ``states`` (N, T+1, n)."""
-        k = states.shape[0]
-        mean = states.mean(axis=0)
-        centred = states - mean
-        per_step = centred.transpose(1, 0, 2)  # (T+1, N, n): matmul beats einsum here
-        scatter = per_step.transpose(0, 2, 1) @ per_step
+        mean, scatter = chunk_moments(states[None])
+        self.add_moments(states.shape[0], mean[0], scatter[0])
+
+    def add_moments(self, k: int, mean: FloatArray, scatter: FloatArray) -> None:
+        """Add ``k`` trajectories by their mean (T+1, n) and centred scatter
+        (T+1, n, n), e.g. from :func:`chunk_moments`."""
         if self.mean is None or self.scatter is None:
             self.count, self.mean, self.scatter = k, mean, scatter
             return

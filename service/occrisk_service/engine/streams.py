@@ -68,18 +68,33 @@ class Streams:
 
         ``start`` must be a multiple of :data:`BLOCK_SAMPLES`.
         """
-        return np.concatenate(
-            [
-                self.generator(role, b, object_id).standard_normal((size, width))
-                for b, size in _blocks(start, stop)
-            ]
-        )
+        parts = [
+            self.generator(role, b, object_id).standard_normal((size, width))
+            for b, size in _blocks(start, stop)
+        ]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def step_normals(self, role: int, start: int, stop: int, steps: int, width: int) -> np.ndarray:
+        """Standard normals (steps, stop - start, width) of samples [start, stop), drawn
+        anew at every step (control and process noise): ``[t]`` is step t's.
+
+        Block ``b`` draws its steps in order from its own stream, all in one call: a
+        generator's stream does not depend on how it is split, so ``[t]`` equals the
+        t-th :meth:`StepNoise.next` of the same block. ``start`` must be a multiple of
+        :data:`BLOCK_SAMPLES`.
+        """
+        parts = [
+            self.generator(role, b).standard_normal((steps, size, width))
+            for b, size in _blocks(start, stop)
+        ]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
 
 
 @dataclass
 class StepNoise:
     """Per-step noise of samples [start, stop): ``next(width)`` returns the standard
-    normals (stop - start, width) of the next step, each block from its own stream."""
+    normals (stop - start, width) of the next step, each block from its own stream
+    (one step at a time; :meth:`Streams.step_normals` draws every step at once)."""
 
     generators: list[tuple[np.random.Generator, int]]
 

@@ -154,7 +154,7 @@ def robot_of(spec: wire.Robot, loc: Loc = ("body", "robot")) -> risk.Robot:
         )
     mean0 = np.asarray(spec.belief.mean, dtype=float)
     cov0 = covariance(spec.belief.cov, n, (*loc, "belief", "cov"))
-    process_noise = covariance(spec.process_noise, n, (*loc, "process_noise"))
+    process_noise = _process_noise(spec, model.dt, n, loc)
     control_noise = covariance(spec.control_noise, m, (*loc, "control_noise"))
     theta_mean = model.nominal_parameters
     theta_cov = np.zeros((theta_mean.size, theta_mean.size))
@@ -164,6 +164,18 @@ def robot_of(spec: wire.Robot, loc: Loc = ("body", "robot")) -> risk.Robot:
         theta_cov[np.ix_(idx, idx)] = cov
     uncertainty = Uncertainty(mean0, cov0, process_noise, control_noise, theta_mean, theta_cov)
     return risk.Robot(model, uncertainty, shape_of(spec.shape, (*loc, "shape")))
+
+
+def _process_noise(spec: wire.Robot, dt: float, n: int, loc: Loc) -> np.ndarray:
+    """Q per step: ``process_noise`` as given, or ``process_noise_rate`` (per second) x dt."""
+    if spec.process_noise_rate is None:
+        return covariance(spec.process_noise, n, (*loc, "process_noise"))
+    if spec.process_noise is not None:
+        raise InvalidInputError(
+            "give at most one of process_noise (per step) and process_noise_rate (per second)",
+            (*loc, "process_noise_rate"),
+        )
+    return covariance(spec.process_noise_rate, n, (*loc, "process_noise_rate")) * dt
 
 
 def controls_of(
@@ -249,12 +261,14 @@ def grids_of(specs: list[wire.Grid], where: Loc = ("body", "grids")) -> list[ris
                 f"must have width * height = {spec.width * spec.height} entries, got {len(data)}",
                 (*loc, field),
             )
+        unknown = None
         with located(*loc, field):
-            probabilities = (
-                np.asarray(data, dtype=float)
-                if spec.probabilities is not None
-                else grid_mod.probabilities_from_ros(np.asarray(data), spec.unknown_probability)
-            )
+            if spec.probabilities is not None:
+                probabilities = np.asarray(data, dtype=float)
+            else:
+                occupancy = np.asarray(data)
+                probabilities = grid_mod.probabilities_from_ros(occupancy, spec.unknown_probability)
+                unknown = (occupancy == -1).reshape(spec.height, spec.width)
         with located(*loc, extend=True):
             g = grid_mod.OccupancyGrid(
                 np.asarray(spec.origin, dtype=float),
@@ -262,8 +276,9 @@ def grids_of(specs: list[wire.Grid], where: Loc = ("body", "grids")) -> list[ris
                 spec.width,
                 spec.height,
                 probabilities,
+                yaw=spec.yaw,
             )
-        out.append(risk.Grid(spec.id, g))
+        out.append(risk.Grid(spec.id, g, unknown))
     distinct_ids([g.id for g in out], where)
     return out
 

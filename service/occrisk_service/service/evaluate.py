@@ -21,12 +21,14 @@ from ..engine.cost import WorkEstimate, work_estimate
 from ..engine.deadline import Deadline
 from ..engine.errors import InvalidInputError
 from ..engine.risk import MonteCarloOptions, RiskReport, Robot, Sensor, World
-from . import catalog, convert, responses, usage
+from . import catalog, convert, responses, usage, warnings
 from .cost import check, check_work
 from .settings import Settings
 from .worlds import WorldCache
 
 Loc = convert.Loc
+#: The world's fields, whose errors and warnings are located below the world's path.
+WORLD_FIELDS = ("obstacles", "grids")
 Progress = Callable[[float], None]
 
 
@@ -38,6 +40,7 @@ class _Job:
     robot: Robot
     controls: np.ndarray
     controls_loc: Loc
+    robot_loc: Loc = ("body", "robot")
 
 
 @dataclass(eq=False)
@@ -65,8 +68,13 @@ class RiskService:
         self._check_work([job], world, options)
         sensors = convert.sensors_of(request.sensors)
         deadline = Deadline.after(self.settings.deadline_s)
-        report = self._assess(job, world, sensors, options, self.progress, {}, deadline)
-        return responses.risk_response(report)
+        report = self._assess([job], world, sensors, options, self.progress, {}, deadline)[0]
+        prefix: Loc = ("body",) if request.world is None else ("body", "world")
+        paths = {k: (*prefix, k) for k in WORLD_FIELDS}
+        found = warnings.risk_warnings(
+            robot, world, report, threshold=request.threshold, paths=paths
+        )
+        return responses.risk_response(report, found)
 
     def risk_batch(self, request: wire.BatchRequest) -> wire.BatchResponse:
         """Many candidates against one world (``POST /v1/risk/batch``); every candidate
@@ -97,19 +105,22 @@ class RiskService:
                 )
             assert robot is not None  # checked above
             controls = convert.controls_of(candidate.controls, robot, (*loc, "controls"), robot_loc)
-            jobs.append(_Job(candidate.id, robot, controls, (*loc, "controls")))
+            jobs.append(_Job(candidate.id, robot, controls, (*loc, "controls"), robot_loc))
         self._check_work(jobs, world, options)
         sensors = convert.sensors_of(request.sensors)
-        paths = {"obstacles": ("body", "world", "obstacles"), "grids": ("body", "world", "grids")}
+        paths: dict[str, Loc] = {k: ("body", "world", k) for k in WORLD_FIELDS}
         deadline = Deadline.after(self.settings.deadline_s)
-        results = [
-            responses.candidate_result(
-                job.id,
-                self._assess(job, world, sensors, options, None, paths, deadline),
-                request.detail,
+        results = []
+        reports = self._assess(jobs, world, sensors, options, None, paths, deadline)
+        for job, report in zip(jobs, reports, strict=True):
+            found = warnings.risk_warnings(
+                job.robot,
+                world,
+                report,
+                threshold=request.threshold,
+                paths={**paths, "robot": job.robot_loc},
             )
-            for job in jobs
-        ]
+            results.append(responses.candidate_result(job.id, report, request.detail, found))
         return wire.BatchResponse(results=results)
 
     def propagate(self, request: wire.PropagateRequest) -> wire.PropagateResponse:
@@ -119,7 +130,10 @@ class RiskService:
         controls = convert.controls_of(request.controls, robot)
         sensors = convert.sensors_of(request.sensors)
         with convert.relocated({}):
-            return responses.propagate_response(engine_risk.predict(robot, controls, sensors))
+            report = engine_risk.predict(robot, controls, sensors)
+        return responses.propagate_response(
+            report, warnings.propagate_warnings(robot, report.belief.mean)
+        )
 
     def put_world(self, world: wire.World) -> wire.WorldStored:
         """Store a world (``POST /v1/worlds``); its ref is its content hash."""
@@ -181,8 +195,14 @@ class RiskService:
         if spec is None:
             return None
         check("max_samples", spec.samples, self.settings.max_samples)
+        check("max_return_samples", spec.return_samples, self.settings.max_return_samples)
+        if spec.return_samples > spec.samples:
+            raise InvalidInputError(
+                f"must be at most samples ({spec.samples}), got {spec.return_samples}",
+                ("body", "monte_carlo", "return_samples"),
+            )
         seed = secrets.randbits(63) if spec.seed is None else spec.seed
-        return MonteCarloOptions(spec.samples, seed)
+        return MonteCarloOptions(spec.samples, seed, spec.return_samples)
 
     def _check_work(
         self, jobs: Sequence[_Job], world: World, options: MonteCarloOptions | None
@@ -197,34 +217,47 @@ class RiskService:
                 samples=0 if options is None else options.samples,
                 obstacles=[o.shape for o in world.obstacles],
                 grids=[g.grid for g in world.grids],
+                returned_samples=0 if options is None else options.return_samples,
             )
         check_work(total, self.settings)
 
     @staticmethod
     def _assess(
-        job: _Job,
+        jobs: Sequence[_Job],
         world: World,
         sensors: Sequence[Sensor],
         options: MonteCarloOptions | None,
         progress: Progress | None,
         paths: Mapping[str, Loc],
         deadline: Deadline,
-    ) -> RiskReport:
-        # Engine errors name engine fields (e.g. ("obstacles", 0)); give them request paths.
-        with convert.relocated({"controls": job.controls_loc, **paths}):
-            report = engine_risk.assess(
-                job.robot,
-                job.controls,
+    ) -> list[RiskReport]:
+        """The engine on every candidate at once (:func:`engine.risk.assess_batch`: each
+        report as the candidate alone would get, common random numbers drawn once)."""
+        candidates = [engine_risk.Candidate(job.robot, job.controls) for job in jobs]
+        try:
+            reports = engine_risk.assess_batch(
+                candidates,
                 world,
                 sensors=sensors,
                 monte_carlo=options,
                 progress=progress,
                 deadline=deadline,
             )
-        mc = report.monte_carlo
-        usage.record(
-            samples=0 if mc is None else mc.samples,
-            fcl_queries=0 if mc is None else mc.fcl_queries,
-            candidates=1,
-        )
-        return report
+        except InvalidInputError as exc:
+            # Engine errors name the candidate and engine fields, e.g. ("candidates", 2,
+            # "obstacles", 0); give them request paths.
+            loc: tuple[str | int, ...] = exc.loc
+            controls_loc: Loc = ("body", "controls")
+            index = loc[1] if len(loc) > 1 and loc[0] == "candidates" else None
+            if isinstance(index, int):
+                loc, controls_loc = loc[2:], jobs[index].controls_loc
+            with convert.relocated({"controls": controls_loc, **paths}):
+                raise InvalidInputError(exc.message, loc) from None
+        for report in reports:
+            mc = report.monte_carlo
+            usage.record(
+                samples=0 if mc is None else mc.samples,
+                fcl_queries=0 if mc is None else mc.fcl_queries,
+                candidates=1,
+            )
+        return reports

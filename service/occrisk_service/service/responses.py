@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -48,16 +49,44 @@ def _p_collision(s: risk.CollisionSeries) -> wire.PCollision:
     )
 
 
-def propagate_response(report: risk.PropagationReport) -> wire.PropagateResponse:
+def propagate_response(
+    report: risk.PropagationReport, warnings: Sequence[wire.ScenarioWarning] = ()
+) -> wire.PropagateResponse:
     return wire.PropagateResponse(
-        times=report.times.tolist(), belief=_belief(report), measurements=_measurements(report)
+        times=report.times.tolist(),
+        belief=_belief(report),
+        measurements=_measurements(report),
+        warnings=list(warnings),
     )
 
 
-def risk_fields(report: risk.RiskReport) -> dict[str, Any]:
+def _monte_carlo(report: risk.RiskReport) -> wire.MonteCarloOut | None:
+    mc = report.monte_carlo
+    if mc is None:
+        return None
+    trajectories = None
+    if mc.trajectories is not None:
+        trajectories = [
+            wire.SampledTrajectory(
+                states=states.tolist(),
+                first_collision=None
+                if hit is None
+                else wire.FirstCollision(
+                    state=hit[0], time=float(report.times[hit[0]]), object=hit[1]
+                ),
+            )
+            for states, hit in zip(mc.trajectories, mc.first_collisions, strict=True)
+        ]
+    return wire.MonteCarloOut(
+        samples=mc.samples, seed=mc.seed, fcl_queries=mc.fcl_queries, trajectories=trajectories
+    )
+
+
+def risk_fields(
+    report: risk.RiskReport, warnings: Sequence[wire.ScenarioWarning] = ()
+) -> dict[str, Any]:
     """The fields of a /v1/risk response (also those of a full batch result)."""
     t = report.trajectory
-    mc = report.monte_carlo
     return dict(
         times=report.times.tolist(),
         belief=_belief(report),
@@ -74,9 +103,8 @@ def risk_fields(report: risk.RiskReport) -> dict[str, Any]:
             wire.GridRisk(id=g.id, p_collision=_p_collision(g.p_collision)) for g in report.grids
         ],
         trajectory=_trajectory(t),
-        monte_carlo=None
-        if mc is None
-        else wire.MonteCarloOut(samples=mc.samples, seed=mc.seed, fcl_queries=mc.fcl_queries),
+        monte_carlo=_monte_carlo(report),
+        warnings=list(warnings),
     )
 
 
@@ -99,8 +127,10 @@ def _trajectory(t: risk.TrajectoryRisk) -> wire.TrajectoryRisk:
     )
 
 
-def risk_response(report: risk.RiskReport) -> wire.RiskResponse:
-    return wire.RiskResponse(**risk_fields(report))
+def risk_response(
+    report: risk.RiskReport, warnings: Sequence[wire.ScenarioWarning] = ()
+) -> wire.RiskResponse:
+    return wire.RiskResponse(**risk_fields(report, warnings))
 
 
 def _peak(times: np.ndarray, s: risk.CollisionSeries) -> wire.Peak:
@@ -133,17 +163,20 @@ def peaks(report: risk.RiskReport) -> list[wire.ObjectPeak]:
 
 
 def candidate_result(
-    candidate_id: str, report: risk.RiskReport, detail: str
+    candidate_id: str,
+    report: risk.RiskReport,
+    detail: str,
+    warnings: Sequence[wire.ScenarioWarning] = (),
 ) -> wire.CandidateRisk | wire.CandidateSummary:
     """A batch result: the whole response (``full``) or the summary."""
     if detail == "full":
-        return wire.CandidateRisk(id=candidate_id, peaks=peaks(report), **risk_fields(report))
-    mc = report.monte_carlo
+        return wire.CandidateRisk(
+            id=candidate_id, peaks=peaks(report), **risk_fields(report, warnings)
+        )
     return wire.CandidateSummary(
         id=candidate_id,
         trajectory=_trajectory(report.trajectory),
         peaks=peaks(report),
-        monte_carlo=None
-        if mc is None
-        else wire.MonteCarloOut(samples=mc.samples, seed=mc.seed, fcl_queries=mc.fcl_queries),
+        monte_carlo=_monte_carlo(report),
+        warnings=list(warnings),
     )

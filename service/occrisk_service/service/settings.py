@@ -23,6 +23,8 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="OCCRISK_")
 
     max_samples: int = 100_000
+    #: sampled trajectories returned by ``monte_carlo.return_samples`` (for plots).
+    max_return_samples: int = 200
     max_steps: int = 2_000
     max_objects: int = 64
     #: candidates of one /v1/risk/batch request.

@@ -14,8 +14,9 @@ _OBSTACLE_BYTES = 2048
 
 def world_bytes(world: risk.World) -> int:
     """Memory a preprocessed world holds: its grids' arrays and a fixed charge per obstacle."""
-    # Per cell: probability and log survival (float64), occupied-cell sums (int32).
-    grids = sum(g.grid.n_cells * (8 + 8 + 4) for g in world.grids)
+    # Per cell: probability and log survival (float64), occupied-cell sums (int32) and,
+    # for ROS grids, the unknown-cell mask (bool).
+    grids = sum(g.grid.n_cells * (8 + 8 + 4 + (g.unknown is not None)) for g in world.grids)
     return grids + _OBSTACLE_BYTES * len(world.obstacles)
 
 
