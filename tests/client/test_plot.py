@@ -318,6 +318,18 @@ def test_sampled_trajectories_collided_ones_in_red_with_the_first_collision(smal
     assert np.allclose(marks.get_offsets(), expected)
 
 
+def test_the_services_sampled_trajectories_are_drawn(lab):
+    request = copy.deepcopy(lab[0])
+    request["monte_carlo"]["return_samples"] = 10
+    result = LocalRiskClient().risk(request)
+    top, _ = panels(occplot.plot_risk(request, result))
+    drawn = [c for c in top.collections if isinstance(c, LineCollection)]
+    assert sum(len(c.get_segments()) for c in drawn) == 10
+    hits = [s for s in result.sampled_trajectories if s.first_collision is not None]
+    marks = [c for c in top.collections if isinstance(c, PathCollection)]
+    assert sum(len(m.get_offsets()) for m in marks) == len(hits)
+
+
 def test_samples_false_draws_none(small):
     request, result = small
     top, _ = panels(occplot.plot_risk(request, with_samples(result, {0: 2}), samples=False))
