@@ -11,6 +11,7 @@ as 422 errors with the offending field's ``loc``.
 from __future__ import annotations
 
 import hashlib
+import math
 from collections.abc import Sequence
 from typing import Annotated, Any, Literal
 
@@ -116,6 +117,7 @@ Shape = Annotated[Circle | Rectangle | Polygon, Field(discriminator="type")]
 #: The tags pydantic puts into error paths after these fields (tagged unions).
 _UNION_TAGS = {
     "shape": frozenset({"circle", "rectangle", "polygon"}),
+    "motion": frozenset({"constant_velocity", "track"}),
     "world": frozenset({"inline", "ref"}),
 }
 
@@ -131,6 +133,37 @@ def field_loc(loc: Sequence[str | int]) -> list[str | int]:
             continue
         out.append(part)
     return out
+
+
+class Feedback(_Model):
+    """Closed-loop tracking of the plan (LQG). The controls are the nominal plan u_bar;
+    x_bar follows from the noise-free model with the mean parameters; the robot applies
+    u_t = u_bar_t + L_t (x_hat_t - x_bar_t) (heading difference wrapped to (-pi, pi]).
+    x_hat is an extended Kalman filter started at the belief (no update at t = 0) that
+    uses every sensor of the request after each prediction at t = k, 2k, ... (k =
+    update_every); uncertain parameters are not estimated, only accounted for (Schmidt
+    filter). Without sensors the loop corrects nothing: the belief is the open loop's."""
+
+    gain: Literal["lqr"] | list[Matrix] = Field(
+        description=(
+            '"lqr": finite-horizon time-varying LQR gains along the nominal (backward '
+            "Riccati on the linearization; L_t = -K_t), or the gains L_t themselves, T "
+            "matrices m x n for t = 0..T-1"
+        )
+    )
+    state_cost: Matrix | None = Field(
+        default=None, description="LQR state weight (n x n, symmetric PSD); required with lqr"
+    )
+    control_cost: Matrix | None = Field(
+        default=None,
+        description="LQR control weight (m x m, symmetric positive definite); required with lqr",
+    )
+    terminal_cost: Matrix | None = Field(
+        default=None, description="LQR weight of the last state (n x n, PSD); default state_cost"
+    )
+    update_every: int = Field(
+        default=1, ge=1, strict=True, description="filter updates at states t = k, 2k, ..."
+    )
 
 
 class Robot(_Model):
@@ -155,21 +188,123 @@ class Robot(_Model):
     )
     parameters: UncertainParameters | None = None
     shape: Shape = Field(description="footprint in the body frame; turns with the heading")
+    feedback: Feedback | None = Field(
+        default=None,
+        description=(
+            "closed loop: the controls become a nominal plan tracked by "
+            "u_t = u_bar_t + L_t (x_hat_t - x_bar_t), x_hat from an EKF using the request's "
+            "sensors; absent: open loop"
+        ),
+    )
+
+
+class Velocity(_Model):
+    """An obstacle's velocity v ~ N(mean, cov), drawn once per sampled trajectory."""
+
+    mean: Point = Field(description="mean velocity [vx, vy] (m/s)")
+    cov: Matrix = Field(
+        default_factory=lambda: [[0.0, 0.0], [0.0, 0.0]],
+        description="velocity covariance (2 x 2, m^2/s^2); default 0 (known velocity)",
+    )
+
+
+class ConstantVelocity(_Model):
+    """c_t = c_0 + t dt v + w_0 + ... + w_{t-1} at state t (dt the robot's), with
+    (c_0, v) jointly Gaussian and drawn once per sampled trajectory, and the walk w_k ~
+    N(0, process_noise) drawn every step. E[c_t] = mean + t dt v_mean, Cov(c_t) = cov +
+    t dt (P + P^T) + t^2 dt^2 velocity.cov + t process_noise, P the
+    position_velocity_cov."""
+
+    type: Literal["constant_velocity"]
+    velocity: Velocity
+    position_velocity_cov: Matrix | None = Field(
+        default=None,
+        description=(
+            "Cov(c_0, v) (2 x 2, m^2/s; rows for the centre, columns for the velocity), "
+            "e.g. from a tracker's state covariance; default 0. The joint covariance "
+            "[[cov, P], [P^T, velocity.cov]] must be positive semi-definite"
+        ),
+    )
+    process_noise: Matrix | None = Field(
+        default=None,
+        description="covariance of the walk w_k added every step (2 x 2, m^2); default 0",
+    )
+    heading: Literal["fixed", "velocity"] = Field(
+        default="fixed",
+        description=(
+            "the shape's orientation, fixed along the trajectory: 'fixed' as the shape "
+            "gives it; 'velocity' turns the shape's body x axis along the MEAN velocity "
+            "(then the shape's yaw is relative to it); a sampled velocity does not turn it"
+        ),
+    )
+
+
+class Track(_Model):
+    """A predicted track, one Gaussian per state t = 0..T (exactly T+1 of them): the
+    centre at state t is N(mean[t], cov[t]). The Monte Carlo draws one standard normal
+    z per sampled trajectory and sets c_t = mean[t] + cov[t]^(1/2) z (symmetric square
+    root): the obstacle's deviation from its prediction persists along the trajectory.
+    correlation 'independent' draws a fresh z at every state instead (only if the
+    predictor's errors really are independent between states)."""
+
+    type: Literal["track"]
+    mean: list[Point] = Field(min_length=1, description="centre mean per state (T+1 x 2, m)")
+    cov: list[Matrix] = Field(
+        min_length=1, description="centre covariance per state (T+1 x 2 x 2, m^2)"
+    )
+    correlation: Literal["correlated", "independent"] = Field(
+        default="correlated",
+        description="how the Monte Carlo couples the states (see the model's description)",
+    )
+
+
+ObstacleMotion = Annotated[ConstantVelocity | Track, Field(discriminator="type")]
 
 
 class Obstacle(_Model):
-    """A static obstacle whose centre is N(mean, cov), drawn once per trajectory."""
+    """An obstacle whose centre is N(mean, cov), drawn once per trajectory; static
+    unless it has a ``motion``. The robot and every obstacle are independent, so at
+    each state the relative position is N(robot mean - E[c_t], robot cov + Cov(c_t))."""
 
     id: str = Field(
         min_length=1,
-        description="the obstacle's name in the response (its random stream is keyed by it)",
+        description="the obstacle's name in the response (its random streams are keyed by it)",
     )
     shape: Shape
-    mean: Point = Field(description="centre mean (m)")
-    cov: Matrix = Field(
-        default_factory=lambda: [[0.0, 0.0], [0.0, 0.0]],
-        description="centre covariance (m^2); drawn once per sampled trajectory",
+    mean: Point | None = Field(
+        default=None,
+        description=(
+            "centre mean (m) at t = 0; required unless motion is a track, whose first "
+            "entry it then is (it may be omitted)"
+        ),
     )
+    cov: Matrix | None = Field(
+        default=None,
+        description=(
+            "centre covariance (m^2) at t = 0, drawn once per sampled trajectory; default "
+            "0, or a track's first entry"
+        ),
+    )
+    motion: ObstacleMotion | None = Field(
+        default=None,
+        description=(
+            "how the centre moves: constant_velocity or a predicted track; absent = static"
+        ),
+    )
+
+    @model_validator(mode="after")
+    def _centre_at_start(self) -> Obstacle:
+        # A track carries the centre at t = 0: an omitted mean and cov are its first
+        # entry (the service checks that given ones agree, and that a static or
+        # constant-velocity obstacle has a mean).
+        if isinstance(self.motion, Track):
+            if self.mean is None:
+                self.mean = self.motion.mean[0]
+            if self.cov is None:
+                self.cov = self.motion.cov[0]
+        if self.cov is None:
+            self.cov = [[0.0, 0.0], [0.0, 0.0]]
+        return self
 
 
 class Grid(_Model):
@@ -229,6 +364,20 @@ class Sensor(_Model):
     type: Literal["range_bearing"]
     landmarks: list[Point] = Field(min_length=1, description="known landmark positions (m)")
     noise: Matrix = Field(description="measurement noise R (2 x 2) of (range m, bearing rad)")
+    max_range: Positive | None = Field(
+        default=None,
+        description=(
+            "landmarks farther than this (m) from the nominal position are not measured "
+            "(closed loop); default: no limit"
+        ),
+    )
+    field_of_view: Annotated[float, Field(strict=True, gt=0, le=2 * math.pi)] | None = Field(
+        default=None,
+        description=(
+            "full angular width (rad) about the heading in which landmarks are measured "
+            "(closed loop); default: all around"
+        ),
+    )
 
 
 class MonteCarlo(_Model):
@@ -361,13 +510,28 @@ class Moments(_Model):
 
 
 class BeliefOut(_Model):
-    """Belief at t = 0..T: ``mean`` (T+1, n), ``cov`` (T+1, n, n). ``method`` says how:
-    ``exact`` (linear model) or ``linearized`` (first-order, EKF prediction)."""
+    """Belief of the true state at t = 0..T: ``mean`` (T+1, n), ``cov`` (T+1, n, n).
+    ``method`` says how: ``exact`` (linear model, and linear sensors in closed loop) or
+    ``linearized`` (first-order: EKF prediction, or LQG-MP along the nominal)."""
 
     mean: OutMatrix
     cov: list[OutMatrix]
     method: Literal["exact", "linearized"]
     monte_carlo: Moments | None = None
+    estimator_cov: list[OutMatrix] | None = Field(
+        default=None,
+        description=(
+            "closed loop only: the filter's own a-posteriori covariance at t = 0..T "
+            "((T+1) x n x n) along the nominal, i.e. Cov(x_t - x_hat_t) to first order"
+        ),
+    )
+    feedback_spectral_radius: list[float] | None = Field(
+        default=None,
+        description=(
+            "closed loop only: spectral radius of A_t + B_t L_t for t = 0..T-1; above 1 the "
+            "gain amplifies deviations at that step (a warning says so)"
+        ),
+    )
 
 
 class PCollision(_Model):

@@ -58,6 +58,11 @@ from selenium.webdriver.common.by import By
 from selenium.webdriver.remote.webelement import WebElement
 from selenium.webdriver.support.ui import Select, WebDriverWait
 
+# The shared checklist (tests/checklist.py): this script runs as a file, not a module.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from checklist import check as run_check
+from checklist import results
+
 ROOT = Path(__file__).resolve().parents[2]
 HOST = "127.0.0.1"
 KEY = "inspector-test-key"
@@ -67,23 +72,8 @@ SHOWN_RTOL = 5e-4
 #: The console messages Chromium logs for a request answered with this status.
 FAILED_REQUEST = "the server responded with a status of {}"
 
-results: list[tuple[str, bool, float, str]] = []
-
 
 # -------------------------------------------------------------------------- helpers
-
-
-def run_check(name: str, fn: Callable[[], str | None]) -> bool:
-    t0 = time.monotonic()
-    try:
-        detail, ok = fn() or "", True
-    except Exception as exc:
-        detail, ok = f"{type(exc).__name__}: {exc}", False
-    dt = time.monotonic() - t0
-    results.append((name, ok, dt, detail))
-    print(f"{'PASS' if ok else 'FAIL'}  {name}  [{dt:.1f} s]{'  ' + detail if detail else ''}")
-    sys.stdout.flush()
-    return ok
 
 
 def free_port() -> int:

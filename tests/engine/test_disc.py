@@ -721,3 +721,33 @@ def test_empty_batch_and_scalar_radius():
     mean, cov = np.array([[0.3, 0.1], [2.0, 0.0]]), np.stack([np.eye(2), 0.5 * np.eye(2)])
     np.testing.assert_array_equal(p_disc(mean, cov, 1.5), p_disc(mean, cov, [1.5, 1.5]))
     assert p_disc(mean.tolist(), cov.tolist(), 1.5).dtype == np.float64
+
+
+@pytest.mark.parametrize("k", [3.0, 30.0, 1e3, 1.2e5, 1e7])
+@pytest.mark.parametrize(
+    "cov",
+    [
+        np.diag([3.16227766e-12, 3.16227766e-14]),  # hypothesis found 1.0 for ~0 here
+        np.diag([1e-14, 1e-12]),
+        np.array([[1e-12, 3e-13], [3e-13, 2e-13]]),
+    ],
+)
+def test_a_mean_outside_by_h_obeys_the_radial_tail_bound(cov, k):
+    # The disc lies beyond h = |m| - R of the mean, so P <= P(|r - m| >= h) <=
+    # exp(-h^2 / (2 lam_max)) (the chi-square tail with 2 degrees of freedom), for a
+    # mean inside both one-dimensional strips |x| <= R, |y| <= R.
+    direction = np.array([0.60784009, 0.94665486])
+    direction /= np.linalg.norm(direction)
+    lam = np.linalg.eigvalsh(cov)[-1]
+    mean = direction * (1.0 + k * math.sqrt(lam))
+    h = float(np.linalg.norm(mean)) - 1.0
+    p = float(p_disc(mean[None], cov[None], 1.0)[0])
+    assert 0.0 <= p <= math.exp(-(h * h) / (2 * lam)) * (1 + 1e-9)
+
+
+def test_the_case_hypothesis_found_is_zero_not_one():
+    # |m| = 1.125 with standard deviations of 1.8e-6 and 1.8e-7: 7e4 sigmas outside a
+    # unit disc, yet inside both strips; the quadrature answered 1.
+    mean = np.array([[0.60784009, 0.94665486]])
+    cov = np.array([[[3.16227766e-12, 0.0], [0.0, 3.16227766e-14]]])
+    assert p_disc(mean, cov, 1.0)[0] == 0.0

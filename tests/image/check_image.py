@@ -25,9 +25,12 @@ import threading
 import time
 import urllib.error
 import urllib.request
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+# The shared checklist (tests/checklist.py): this script runs as a file, not a module.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from checklist import check, results
 
 UID = "10001"
 #: `podman stop -t`: above uvicorn's --timeout-graceful-shutdown, as compose's
@@ -46,7 +49,6 @@ class _NoRedirect(urllib.request.HTTPRedirectHandler):
 _opener = urllib.request.build_opener(urllib.request.ProxyHandler({}), _NoRedirect())
 _containers: list[str] = []
 _secrets: list[str] = []
-results: list[tuple[str, bool, float, str]] = []
 phases: list[tuple[str, float]] = []
 
 
@@ -141,19 +143,6 @@ class Container:
                 pass
             time.sleep(0.2)
         raise AssertionError(f"{self.name}: no /healthz in {limit} s:\n{self.logs()[-3000:]}")
-
-
-def check(name: str, fn: Callable[[], str | None]) -> bool:
-    t0 = time.monotonic()
-    try:
-        detail, ok = fn() or "", True
-    except Exception as exc:
-        detail, ok = f"{type(exc).__name__}: {exc}", False
-    dt = time.monotonic() - t0
-    results.append((name, ok, dt, detail))
-    print(f"{'PASS' if ok else 'FAIL'}  {name}  [{dt:.1f} s]{'  ' + detail if detail else ''}")
-    sys.stdout.flush()
-    return ok
 
 
 class Phase:

@@ -37,6 +37,16 @@ def risk() -> dict[str, Any]:
             "A safe plan: a unicycle down a warehouse aisle past a picker and a trolley",
             scenario("safe_pass"),
         ),
+        "crossing": _example(
+            "A unicycle down a corridor while a person walks out of a side door across its "
+            "path (a moving obstacle, velocity drawn once per trajectory), open loop",
+            scenario("crossing"),
+        ),
+        "crossing_closed_loop": _example(
+            "The crossing in closed loop: LQR tracking of the plan with an EKF on the beacon "
+            "(robot.feedback)",
+            scenario("crossing_closed_loop"),
+        ),
     }
 
 

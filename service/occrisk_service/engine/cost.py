@@ -14,6 +14,7 @@ Terms, for T controls, N Monte Carlo samples, n state components:
   (centre draw, distance, counting; a circle pair measures ~3 units, not 1). With a
   non-convex shape k is that of the convex hull, plus f times the units of the
   convex-part pairs tested (:func:`geometry.part_plan`) on the poses whose hulls meet;
+  plus :data:`MOVING_UNITS` per moving obstacle (its centre drawn at every state);
 - ``fcl_queries``: N (T+1) f per obstacle pair whose part pairs do not all fit the
   budget of :data:`geometry.PART_PAIR_BUDGET` (what they leave goes to FCL); 0 for
   convex pairs. f = :data:`HULL_OVERLAP_FRACTION` = 1/4 is an assumed upper bound on
@@ -32,7 +33,12 @@ Terms, for T controls, N Monte Carlo samples, n state components:
   occupied cells cost far less (only those cells near a pose are tested);
 - ``response_numbers``: numbers in the response (serialisation and its memory);
 - ``belief_states``: T+1 per candidate, the per-state work whatever the request holds
-  (propagation, per-state series, per-step Monte Carlo overheads).
+  (propagation, per-state series, per-step Monte Carlo overheads);
+- ``filter_states``: closed loop only (robot.feedback), N (T+1) (2 + k + k^2 / 12)
+  with k the measurement components of all sensors (2 per landmark): each sampled
+  trajectory runs its own EKF (a k x k solve per sample and update). Measured on the
+  unicycle (T = 50, N = 8192): 0.9, 2.2, 3.0, 8.6 and 18 us per sample-state with 0,
+  1, 2, 4 and 8 landmarks, against 0.1 us for an open-loop sample-state.
 """
 
 from __future__ import annotations
@@ -55,6 +61,7 @@ SECONDS_PER_UNIT: dict[str, float] = {
     "grid_cell_tests": 12e-9,  # measured 0.4-23 ns (all-unknown maps the most)
     "response_numbers": 500e-9,  # measured 344-461 ns (validation and JSON)
     "belief_states": 75e-6,  # per state and candidate: propagation, series, bookkeeping
+    "filter_states": 0.5e-6,  # measured 0.44-0.5 us (0-8 landmarks, see the docstring)
 }
 UNITS: dict[str, str] = {
     "sample_states": "sampled state numbers",
@@ -64,6 +71,7 @@ UNITS: dict[str, str] = {
     "grid_cell_tests": "footprint-cell tests",
     "response_numbers": "numbers in the response",
     "belief_states": "states of the candidates",
+    "filter_states": "closed-loop filter units (per sample-state)",
 }
 #: Disc sides of the polygons that bracket a rounded corner (region.p_rounded_polygon_bounds).
 _ROUNDED_SIDES = 64
@@ -71,6 +79,12 @@ _ROUNDED_SIDES = 64
 DISC_UNITS = 6
 #: Collision-test units of a (sample, state, obstacle) pair beyond its vertex tests.
 PAIR_OVERHEAD = 2
+#: Collision-test units of a (sample, state) pair of a moving obstacle on top of a
+#: static one's: its centre at every state (velocity, walk or track draws) and the
+#: tests against per-state centres. Measured 45-150 ns per sample-state (constant
+#: velocity, with a walk, correlated and independent tracks; a circle pair, N = 20000,
+#: T = 24), i.e. 4-12 units: the worst case.
+MOVING_UNITS = 12
 #: A footprint edge adds this fraction of a circle's cell test to the cost of a cell.
 CELL_EDGE_WEIGHT = 0.25
 #: Assumed upper bound on the fraction of sampled poses at which the convex hulls of the
@@ -149,6 +163,8 @@ def work_estimate(
     obstacles: Iterable[Shape],
     grids: Iterable[grid_mod.OccupancyGrid],
     returned_samples: int = 0,
+    filter_size: int | None = None,
+    moving_obstacles: int = 0,
 ) -> WorkEstimate:
     """The work of one candidate trajectory.
 
@@ -166,6 +182,11 @@ def work_estimate(
     grids : iterable of OccupancyGrid
     returned_samples : int
         K sampled trajectories returned with the answer ((T+1) x n numbers each).
+    filter_size : int or None
+        Closed loop: k, the measurement components the filter uses (2 per landmark of
+        every range-bearing sensor); None for an open-loop robot.
+    moving_obstacles : int
+        How many of ``obstacles`` move (have a motion model).
 
     Returns
     -------
@@ -186,10 +207,12 @@ def work_estimate(
     response = states * (state_dim + state_dim**2) * (2 if samples else 1)
     response += states * (6 * len(obstacle_shapes) + 8 * objects)
     response += returned_samples * states * (state_dim + 1)
+    if filter_size is not None:  # estimator covariance and spectral radius
+        response += states * (state_dim**2 + 1)
     return WorkEstimate(
         {
             "sample_states": float(samples) * states * state_dim,
-            "collision_tests": float(samples) * states * pairs,
+            "collision_tests": float(samples) * states * (pairs + MOVING_UNITS * moving_obstacles),
             "fcl_queries": float(samples) * states * fcl,
             "analytic_evaluations": float(states)
             * sum(_region_edges(robot_shape, o) for o in obstacle_shapes),
@@ -199,5 +222,8 @@ def work_estimate(
             * per_cell,
             "response_numbers": float(response),
             "belief_states": float(states),
+            "filter_states": 0.0
+            if filter_size is None
+            else float(samples) * states * (2 + filter_size + filter_size**2 / 12),
         }
     )

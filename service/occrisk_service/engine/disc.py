@@ -679,9 +679,16 @@ def _log_p(mean: FloatArray, cov: FloatArray, radius: FloatArray) -> FloatArray:
             d_hi=ends[0][0] + ends[1][0],  # R - m_y
         ).take(i)
         s_x = np.sqrt(np.ldexp(lam1[i], e_c[i]))
-        # One-dimensional bounds: P <= P(|y| <= R) and P <= P(|x| <= R).
-        far = ((frame.m_y - frame.radius) > _SCREEN_Z * frame.s_y) | (
-            (np.abs(frame.m_x) - frame.radius) > _SCREEN_Z * s_x
+        # One-dimensional bounds: P <= P(|y| <= R) and P <= P(|x| <= R); and the radial
+        # one, for a mean outside the disc by h = |m| - R: the disc lies beyond h of the
+        # mean, so P <= P(|r - m| >= h) <= exp(-h^2 / (2 lam1)) (chi-square, 2 dof).
+        # Without it a mean far outside, but inside both strips, reached the quadrature
+        # with every node in a tail beyond float range (it answered 1 for 0).
+        outside = -(frame.g_hi + frame.g_lo) / (np.hypot(frame.m_x, frame.m_y) + frame.radius)
+        far = (
+            ((frame.m_y - frame.radius) > _SCREEN_Z * frame.s_y)
+            | ((np.abs(frame.m_x) - frame.radius) > _SCREEN_Z * s_x)
+            | (outside > _SCREEN_Z * s_x)
         )
         # A disc small next to Sigma: the expansion, exact to 1e-12 and free of the
         # chord ends, which an offset d from the mean cannot resolve once ulp(m_y)

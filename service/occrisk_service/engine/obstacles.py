@@ -5,6 +5,10 @@ drawn once per trajectory (a static obstacle does not re-roll between steps).
 With the robot position p ~ N(mu_p, Sigma_p) independent of c (lesson, problem 5),
 
     r = p - c ~ N(mu_p - c_hat, Sigma_p + Sigma_c).
+
+A moving obstacle (``motion``, :mod:`moving`) has a centre c_t per state; then
+r_t ~ N(mu_t - E[c_t], Sigma_t + Cov(c_t)) exactly, and everything below applies
+per state unchanged.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from numpy.typing import NDArray
 
 from .disc import p_disc
 from .errors import InvalidInputError
+from .moving import Motion, centre_moments
 from .region import (
     minkowski_sum,
     p_convex_polygon,
@@ -74,13 +79,15 @@ NONCONVEX_TURNING_METHOD = (
 
 @dataclass(frozen=True, eq=False)
 class Obstacle:
-    """A static obstacle: ``shape`` in its body frame (fixed yaw applied), centre
-    ``mean`` (2,) and covariance ``cov`` (2, 2), in m and m^2."""
+    """An obstacle: ``shape`` in its body frame (fixed yaw applied), centre ``mean``
+    (2,) and covariance ``cov`` (2, 2) at t = 0, in m and m^2; ``motion`` None (static)
+    or its motion model (:mod:`moving`; a track's state 0 is ``mean`` and ``cov``)."""
 
     id: str
     shape: Shape
     mean: FloatArray
     cov: FloatArray
+    motion: Motion | None = None
 
 
 @dataclass(frozen=True)
@@ -98,7 +105,7 @@ class AnalyticCollision:
 
 
 def relative_position(
-    position_mean: FloatArray, position_cov: FloatArray, obstacle: Obstacle
+    position_mean: FloatArray, position_cov: FloatArray, obstacle: Obstacle, dt: float = 0.0
 ) -> tuple[FloatArray, FloatArray]:
     """Distribution of the relative position r = p - c at each state (lesson, problem 5).
 
@@ -109,15 +116,26 @@ def relative_position(
     position_cov : array (T+1, 2, 2)
         Robot position covariances Sigma_p (m^2).
     obstacle : Obstacle
+    dt : float
+        The robot's time step (s): state t is at time t dt (used by a moving obstacle).
 
     Returns
     -------
     mean : array (T+1, 2)
-        mu_p - c_hat.
+        mu_p - c_hat, or mu_t - E[c_t] for a moving obstacle.
     cov : array (T+1, 2, 2)
-        Sigma_p + Sigma_c (robot and obstacle independent).
+        Sigma_p + Sigma_c, or Sigma_t + Cov(c_t) (robot and obstacle independent).
+
+    Raises
+    ------
+    InvalidInputError
+        ``("motion", "mean")`` for a track whose length is not T+1.
     """
-    return position_mean - obstacle.mean, position_cov + obstacle.cov
+    if obstacle.motion is None:
+        return position_mean - obstacle.mean, position_cov + obstacle.cov
+    steps = position_mean.shape[0] - 1
+    mean, cov = centre_moments(obstacle.mean, obstacle.cov, obstacle.motion, steps, dt)
+    return position_mean - mean, position_cov + cov
 
 
 @dataclass(frozen=True, eq=False)

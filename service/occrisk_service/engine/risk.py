@@ -28,10 +28,12 @@ from . import grid as grid_mod
 from .deadline import Deadline
 from .deadline import check as check_deadline
 from .errors import InvalidInputError
+from .feedback import ClosedLoopBelief, Feedback, RangeBearingMeasurement, closed_loop_belief
 from .gaussian import covariance_factor
 from .geometry import PosedRobot, sampled_collisions_counted
 from .intervals import clopper_pearson_upper, wilson_interval
 from .motion import MotionModel
+from .moving import MOVING_NOTE, MotionNormals, check_horizon, needs_normals, sample_centres
 from .obstacles import (
     AnalyticCase,
     AnalyticCollision,
@@ -40,10 +42,16 @@ from .obstacles import (
     relative_position,
 )
 from .propagation import Belief, Uncertainty, propagate, propagate_many
-from .sampling import MomentAccumulator, StreamDraws, chunk_moments, simulate_many
+from .sampling import (
+    MomentAccumulator,
+    StreamDraws,
+    chunk_moments,
+    simulate_feedback,
+    simulate_many,
+)
 from .sensors import RangeBearingSensor, range_bearing
 from .shapes import Circle, Shape
-from .streams import BLOCK_SAMPLES, OBSTACLE, Streams
+from .streams import BLOCK_SAMPLES, OBSTACLE, OBSTACLE_STEPS, OBSTACLE_VELOCITY, Streams
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -73,11 +81,14 @@ MAX_LOWER_BOUND_METHOD = (
 
 @dataclass(frozen=True, eq=False)
 class Robot:
-    """Motion model, uncertainty and body-frame footprint of the robot."""
+    """Motion model, uncertainty and body-frame footprint of the robot; with
+    ``feedback``, the controls are a nominal plan tracked in closed loop
+    (:mod:`feedback`), the sensors feeding its filter."""
 
     model: MotionModel
     uncertainty: Uncertainty
     shape: Shape
+    feedback: Feedback | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -267,9 +278,13 @@ class MonteCarloSummary:
 
 @dataclass(frozen=True)
 class PropagationReport:
+    """``closed_loop`` is the LQG-MP propagation behind ``belief`` when the robot has
+    feedback (estimator covariance, gains, stability), None in open loop."""
+
     times: FloatArray
     belief: Belief
     measurements: list[Measurement]
+    closed_loop: ClosedLoopBelief | None = None
 
 
 @dataclass(frozen=True)
@@ -281,6 +296,8 @@ class RiskReport:
     measurements: list[Measurement]
     trajectory: TrajectoryRisk
     monte_carlo: MonteCarloSummary | None
+    #: The LQG-MP propagation behind ``belief`` for a robot with feedback, else None.
+    closed_loop: ClosedLoopBelief | None = None
 
 
 def predict(robot: Robot, controls: FloatArray, sensors: Sequence[Sensor]) -> PropagationReport:
@@ -304,10 +321,62 @@ def predict(robot: Robot, controls: FloatArray, sensors: Sequence[Sensor]) -> Pr
         If the belief overflows, or a landmark sits on a mean position (``loc``
         ``("sensors", i, "landmarks")``).
     """
+    if robot.feedback is not None:
+        closed = _closed_loop(robot, controls, sensors)
+        return _report_of(robot, closed.belief(), sensors, closed)
     return _report_of(robot, propagate(robot.model, robot.uncertainty, controls), sensors)
 
 
-def _report_of(robot: Robot, belief: Belief, sensors: Sequence[Sensor]) -> PropagationReport:
+def measurement_models(
+    robot: Robot, sensors: Sequence[Sensor]
+) -> tuple[RangeBearingMeasurement, ...]:
+    """The sensors as the closed-loop filter uses them (landmarks measured by the rule
+    of :mod:`feedback`: within ``max_range`` and the field of view of the nominal)."""
+    return tuple(
+        RangeBearingMeasurement(
+            s.sensor.landmarks,
+            s.sensor.noise,
+            robot.model.heading_index,
+            s.sensor.max_range,
+            s.sensor.field_of_view,
+        )
+        for s in sensors
+    )
+
+
+def _closed_loop(robot: Robot, controls: FloatArray, sensors: Sequence[Sensor]) -> ClosedLoopBelief:
+    """LQG-MP belief of a robot with feedback; errors located under ``robot.feedback``."""
+    assert robot.feedback is not None
+    u = np.asarray(controls, dtype=float)
+    try:
+        gains = robot.feedback.gains(robot.model, robot.uncertainty, u)
+    except InvalidInputError as exc:
+        raise InvalidInputError(exc.message, ("robot", "feedback", *exc.loc)) from None
+    with np.errstate(over="ignore", invalid="ignore"):
+        closed = closed_loop_belief(
+            robot.model,
+            robot.uncertainty,
+            u,
+            gains,
+            measurement_models(robot, sensors),
+            robot.feedback.update_every,
+        )
+    if not np.all(np.isfinite(closed.joint_cov)):
+        raise InvalidInputError(
+            "the closed-loop belief overflowed to a non-finite value; the feedback gain "
+            f"amplifies deviations (spectral radius of A + B L up to "
+            f"{np.max(closed.spectral_radius):.4g}): check its magnitude and sign",
+            ("robot", "feedback"),
+        )
+    return closed
+
+
+def _report_of(
+    robot: Robot,
+    belief: Belief,
+    sensors: Sequence[Sensor],
+    closed_loop: ClosedLoopBelief | None = None,
+) -> PropagationReport:
     """:func:`predict`'s checks and measurements for a propagated belief."""
     if not (np.all(np.isfinite(belief.mean)) and np.all(np.isfinite(belief.cov))):
         raise InvalidInputError(
@@ -323,7 +392,7 @@ def _report_of(robot: Robot, belief: Belief, sensors: Sequence[Sensor]) -> Propa
         except InvalidInputError as exc:
             raise InvalidInputError(exc.message, ("sensors", i, *exc.loc)) from None
         measurements += [Measurement(s.id, k, mean[:, k], cov[:, k]) for k in range(mean.shape[1])]
-    return PropagationReport(times, belief, measurements)
+    return PropagationReport(times, belief, measurements, closed_loop)
 
 
 def pose_moments(robot: Robot, belief: Belief) -> tuple[FloatArray, FloatArray]:
@@ -509,7 +578,9 @@ def _assess_all(
     grid_analytic = _grid_analytic(candidates, predictions, world.grids, deadline)
     sampled: list[_Sampled | None] = [None] * len(candidates)
     if monte_carlo is not None:
-        sampled = list(_monte_carlo_all(candidates, world, monte_carlo, progress, deadline))
+        sampled = list(
+            _monte_carlo_all(candidates, world, monte_carlo, progress, deadline, sensors)
+        )
     # Whether each grid has a possibly occupied cell: once, not once per candidate.
     occupied = [bool(np.any(g.grid.probabilities > 0)) for g in world.grids]
     return [
@@ -557,7 +628,17 @@ def _predict_all(
 ) -> list[PropagationReport]:
     """:func:`predict` of every candidate; one propagation per robot and horizon."""
     beliefs: dict[int, Belief] = {}
-    for group in _groups([(id(c.robot), c.controls.shape) for c in candidates]):
+    closed: dict[int, ClosedLoopBelief] = {}
+    for k, c in enumerate(candidates):
+        if c.robot.feedback is not None:  # gains depend on each plan: one at a time
+            with _of_candidate(k):
+                closed[k] = _closed_loop(c.robot, c.controls, sensors)
+                beliefs[k] = closed[k].belief()
+    open_loop = [k for k, c in enumerate(candidates) if c.robot.feedback is None]
+    for part in _groups(
+        [(id(candidates[k].robot), candidates[k].controls.shape) for k in open_loop]
+    ):
+        group = [open_loop[i] for i in part]
         robot = candidates[group[0]].robot
         controls = np.stack([candidates[k].controls for k in group])
         found = propagate_many(robot.model, robot.uncertainty, controls)
@@ -565,7 +646,7 @@ def _predict_all(
     out = []
     for k, c in enumerate(candidates):
         with _of_candidate(k):
-            out.append(_report_of(c.robot, beliefs[k], sensors))
+            out.append(_report_of(c.robot, beliefs[k], sensors, closed.get(k)))
     return out
 
 
@@ -579,9 +660,16 @@ def _obstacle_analytic(
 ) -> list[list[_ObstacleAnalytic]]:
     """Relative positions and analytic probabilities of every (candidate, obstacle);
     the disc integrals of all candidates in one vectorized call."""
+    for k, c in enumerate(candidates):
+        for j, o in enumerate(obstacles):
+            with _of_candidate(k):
+                check_horizon(o.motion, c.controls.shape[0], ("obstacles", j, "motion"))
     relative = [
-        [relative_position(p.belief.position_mean, p.belief.position_cov, o) for o in obstacles]
-        for p in predictions
+        [
+            relative_position(p.belief.position_mean, p.belief.position_cov, o, c.robot.model.dt)
+            for o in obstacles
+        ]
+        for c, p in zip(candidates, predictions, strict=True)
     ]
     cases = [
         AnalyticCase(
@@ -647,7 +735,7 @@ def _report(
         series = CollisionSeries(
             a.value,
             a.kind,
-            a.method + note,
+            a.method + ("" if obstacle.motion is None else MOVING_NOTE) + note,
             a.lower_bound,
             *(mc if mc is not None else (None, None)),
         )
@@ -684,6 +772,7 @@ def _report(
         prediction.measurements,
         trajectory,
         summary,
+        prediction.closed_loop,
     )
 
 
@@ -767,8 +856,13 @@ def _monte_carlo_all(
     options: MonteCarloOptions,
     progress: Callable[[float], None] | None,
     deadline: Deadline | None,
+    sensors: Sequence[Sensor] = (),
 ) -> list[_Sampled]:
     """Sample whole trajectories in chunks and count collisions, for every candidate.
+
+    A robot with feedback runs its closed loop in every sample (true state, noisy
+    measurements of ``sensors``, filter, controller: :func:`sampling.simulate_feedback`),
+    with the same initial, parameter and noise draws as the open loop.
 
     Every static quantity (initial state, parameters, each obstacle's centre, each
     grid's cells) is drawn once per trajectory from its own stream
@@ -796,14 +890,15 @@ def _monte_carlo_all(
             check_deadline(deadline)
             stop = min(n, start + size)
             draws = StreamDraws(streams, start, stop, steps)
-            centres = [
-                o.mean + draws.once(OBSTACLE, 2, o.id) @ factor.T
-                for o, factor in zip(world.obstacles, centre_factors, strict=True)
-            ]
+            # A moving obstacle's centres depend on the robot's dt: once per dt.
+            centres: dict[float, list[FloatArray]] = {}
             most = BATCH_CHUNK_FACTOR * CHUNK_STATES // ((stop - start) * (steps + 1))
             for same_robot in _groups([id(candidates[k].robot) for k in group]):
+                dt = candidates[group[same_robot[0]]].robot.model.dt
+                if dt not in centres:
+                    centres[dt] = _centres(world, draws, centre_factors, dt)
                 for part in _parts([group[k] for k in same_robot], most):
-                    _chunk(candidates, part, runs, world, draws, centres, grid_seeds)
+                    _chunk(candidates, part, runs, world, draws, centres[dt], grid_seeds, sensors)
             done += (stop - start) * len(group)
             if progress:
                 progress(done / (n * len(candidates)))
@@ -837,6 +932,29 @@ def _monte_carlo_all(
     return out
 
 
+def _centres(
+    world: World, draws: StreamDraws, factors: list[FloatArray], dt: float
+) -> list[FloatArray]:
+    """Each obstacle's sampled centres in the chunk ``draws``, from its own streams:
+    (N, 2) for a static one, drawn once per trajectory; (N, T+1, 2) for a moving one
+    (:func:`moving.sample_centres`: c_0 as a static centre, its velocity once per
+    trajectory, its walk or an independent track's draws per step)."""
+    out = []
+    for o, factor in zip(world.obstacles, factors, strict=True):
+        z = draws.once(OBSTACLE, 2, o.id)
+        if o.motion is None:
+            out.append(o.mean + z @ factor.T)
+            continue
+        velocity, steps = needs_normals(o.motion)
+        normals = MotionNormals(
+            z,
+            draws.once(OBSTACLE_VELOCITY, 2, o.id) if velocity else None,
+            draws.all_steps(OBSTACLE_STEPS, 2, o.id) if steps else None,
+        )
+        out.append(sample_centres(o.mean, o.cov, o.motion, draws.steps, dt, normals))
+    return out
+
+
 def _chunk(
     candidates: Sequence[Candidate],
     part: list[int],
@@ -845,12 +963,16 @@ def _chunk(
     draws: StreamDraws,
     centres: list[FloatArray],
     grid_seeds: list[int],
+    sensors: Sequence[Sensor] = (),
 ) -> None:
     """One chunk of samples of the candidates ``part`` (same robot and horizon),
     simulated and tested together; counts reduced per candidate."""
     robot = candidates[part[0]].robot
     controls = np.stack([candidates[k].controls for k in part])
-    states, _ = simulate_many(robot.model, robot.uncertainty, controls, draws)
+    if robot.feedback is not None:
+        states = _closed_loop_states(candidates, part, draws, sensors)
+    else:
+        states, _ = simulate_many(robot.model, robot.uncertainty, controls, draws)
     count, size, t1 = states.shape[:3]
     start = draws.start
     means, scatters = chunk_moments(states)
@@ -883,6 +1005,34 @@ def _chunk(
         runs[k].any_hit += int(trajectories[c])
 
 
+def _closed_loop_states(
+    candidates: Sequence[Candidate], part: list[int], draws: StreamDraws, sensors: Sequence[Sensor]
+) -> FloatArray:
+    """Closed-loop states (C, N, T+1, n) of the candidates ``part`` (same robot), one
+    plan at a time (each has its own gains); the Monte Carlo's estimates are not kept."""
+    robot = candidates[part[0]].robot
+    assert robot.feedback is not None
+    models = measurement_models(robot, sensors)
+    out = []
+    for k in part:
+        controls = candidates[k].controls
+        with _of_candidate(k):
+            gains = robot.feedback.gains(robot.model, robot.uncertainty, controls)
+        out.append(
+            simulate_feedback(
+                robot.model,
+                robot.uncertainty,
+                controls,
+                gains,
+                draws,
+                models,
+                [s.id for s in sensors],
+                robot.feedback.update_every,
+            ).states
+        )
+    return np.stack(out)
+
+
 def _object_hits(
     robot: Robot,
     part: list[int],
@@ -904,9 +1054,9 @@ def _object_hits(
             # Elementwise per pose and no FCL query to count: every candidate at once.
             if together is None:
                 together = PosedRobot(robot.shape, poses)
-            yield sampled_collisions_counted(
-                together, obstacle.shape, np.tile(centre, (count, 1))
-            ).hits
+            # (C N, 2), or (C N, T+1, 2) for a moving obstacle.
+            tiled = np.tile(centre, (count,) + (1,) * (centre.ndim - 1))
+            yield sampled_collisions_counted(together, obstacle.shape, tiled).hits
             continue
         if alone is None:
             alone = [PosedRobot(robot.shape, poses[b]) for b in blocks]

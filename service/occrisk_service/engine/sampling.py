@@ -16,10 +16,18 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from .feedback import ClosedLoopNormals, ClosedLoopSamples, MeasurementModel, simulate_closed_loop
 from .gaussian import covariance_factor
 from .motion import MotionModel
 from .propagation import Uncertainty
-from .streams import CONTROL_NOISE, INITIAL_STATE, PARAMETERS, PROCESS_NOISE, Streams
+from .streams import (
+    CONTROL_NOISE,
+    INITIAL_STATE,
+    MEASUREMENT_NOISE,
+    PARAMETERS,
+    PROCESS_NOISE,
+    Streams,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -81,12 +89,13 @@ class StreamDraws:
             )
         return self._kept[key]
 
-    def all_steps(self, role: int, width: int) -> FloatArray:
-        """Standard normals (steps, n, width) of a per-step role; ``[t]`` is step t's."""
-        key = (role, width, None, True)
+    def all_steps(self, role: int, width: int, object_id: str | None = None) -> FloatArray:
+        """Standard normals (steps, n, width) of a per-step role (and object, e.g. a
+        sensor's measurement noise); ``[t]`` is step t's."""
+        key = (role, width, object_id, True)
         if key not in self._kept:
             self._kept[key] = self.streams.step_normals(
-                role, self.start, self.stop, self.steps, width
+                role, self.start, self.stop, self.steps, width, object_id
             )
         return self._kept[key]
 
@@ -222,6 +231,58 @@ def simulate_many(
         else:
             history[t + 1] = x_t
     return history.transpose(2, 3, 0, 1), parameters
+
+
+def simulate_feedback(
+    model: MotionModel,
+    uncertainty: Uncertainty,
+    controls: FloatArray,
+    gains: FloatArray,
+    draws: StreamDraws,
+    measurements: tuple[MeasurementModel, ...],
+    sensor_ids: list[str],
+    update_every: int = 1,
+) -> ClosedLoopSamples:
+    """Closed-loop trajectories (:func:`feedback.simulate_closed_loop`) of the samples
+    of ``draws``.
+
+    The initial state, parameters, control and process noise come from the same
+    streams as in :func:`simulate_many` (an open- and a closed-loop run with one seed
+    share them); each sensor's measurement noise from its own per-step stream keyed by
+    its id (:data:`streams.MEASUREMENT_NOISE`). Noise-free roles draw nothing.
+
+    Parameters
+    ----------
+    model, uncertainty
+    controls : array (T, m)
+        The nominal plan.
+    gains : array (T, m, n)
+    draws : StreamDraws
+    measurements : tuple of MeasurementModel
+        One per sensor, in the order of ``sensor_ids``.
+    sensor_ids : list of str
+    update_every : int
+
+    Returns
+    -------
+    ClosedLoopSamples
+        States and estimates (N, T+1, n), parameters (N, p).
+    """
+    n, m = model.n_state, model.n_control
+    p = uncertainty.parameter_mean.shape[0]
+    normals = ClosedLoopNormals(
+        initial=draws.once(INITIAL_STATE, n),
+        parameters=draws.once(PARAMETERS, p),
+        control=draws.all_steps(CONTROL_NOISE, m) if np.any(uncertainty.control_noise) else None,
+        process=draws.all_steps(PROCESS_NOISE, n) if np.any(uncertainty.process_noise) else None,
+        measurement=tuple(
+            draws.all_steps(MEASUREMENT_NOISE, s.size, sid) if np.any(s.noise) else None
+            for s, sid in zip(measurements, sensor_ids, strict=True)
+        ),
+    )
+    return simulate_closed_loop(
+        model, uncertainty, controls, gains, normals, measurements, update_every
+    )
 
 
 def sample_moments(states: FloatArray) -> tuple[FloatArray, FloatArray]:

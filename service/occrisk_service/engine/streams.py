@@ -6,9 +6,10 @@ the role and, for an object of the world, its id:
     SeedSequence(seed, spawn_key=(role, id_key, block))
 
 Roles are the initial state, the uncertain parameters, the control noise, the process
-noise, each obstacle's centre and each grid's cells. Samples are drawn in fixed
-blocks of :data:`BLOCK_SAMPLES` trajectories, and block ``b`` of every role has its
-own generator, so
+noise, each obstacle's centre (and a moving one's velocity and per-step walk or
+track draws), each grid's cells and (closed loop) each sensor's measurement noise.
+Samples are drawn in fixed blocks of :data:`BLOCK_SAMPLES` trajectories, and block
+``b`` of every role has its own generator, so
 
 - a number depends only on (seed, number of samples, role, id, sample, step): how
   the run is chunked in memory never changes a result;
@@ -34,6 +35,13 @@ CONTROL_NOISE = 3
 PROCESS_NOISE = 4
 OBSTACLE = 5
 GRID = 6
+#: Measurement noise of a sensor in closed loop, per step, keyed by the sensor's id.
+MEASUREMENT_NOISE = 7
+#: A moving obstacle's velocity given its centre, once per trajectory, keyed by its id.
+OBSTACLE_VELOCITY = 8
+#: A moving obstacle's walk w_0..w_{T-1}, or an independent track's z_1..z_T, per step,
+#: keyed by its id.
+OBSTACLE_STEPS = 9
 
 
 def id_key(object_id: str) -> int:
@@ -74,9 +82,18 @@ class Streams:
         ]
         return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
-    def step_normals(self, role: int, start: int, stop: int, steps: int, width: int) -> np.ndarray:
+    def step_normals(
+        self,
+        role: int,
+        start: int,
+        stop: int,
+        steps: int,
+        width: int,
+        object_id: str | None = None,
+    ) -> np.ndarray:
         """Standard normals (steps, stop - start, width) of samples [start, stop), drawn
-        anew at every step (control and process noise): ``[t]`` is step t's.
+        anew at every step (control and process noise; a sensor's measurement noise by
+        its id): ``[t]`` is step t's.
 
         Block ``b`` draws its steps in order from its own stream, all in one call: a
         generator's stream does not depend on how it is split, so ``[t]`` equals the
@@ -84,7 +101,7 @@ class Streams:
         :data:`BLOCK_SAMPLES`.
         """
         parts = [
-            self.generator(role, b).standard_normal((steps, size, width))
+            self.generator(role, b, object_id).standard_normal((steps, size, width))
             for b, size in _blocks(start, stop)
         ]
         return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)

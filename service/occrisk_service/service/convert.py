@@ -14,8 +14,9 @@ import numpy as np
 from occrisk import wire
 
 from ..engine import grid as grid_mod
-from ..engine import motion, risk, shapes
+from ..engine import motion, moving, risk, shapes
 from ..engine.errors import InvalidInputError
+from ..engine.feedback import Feedback, feedback_of
 from ..engine.gaussian import as_covariance
 from ..engine.obstacles import Obstacle
 from ..engine.propagation import Uncertainty
@@ -163,7 +164,35 @@ def robot_of(spec: wire.Robot, loc: Loc = ("body", "robot")) -> risk.Robot:
         idx = [model.parameter_names.index(name) for name in params.names]
         theta_cov[np.ix_(idx, idx)] = cov
     uncertainty = Uncertainty(mean0, cov0, process_noise, control_noise, theta_mean, theta_cov)
-    return risk.Robot(model, uncertainty, shape_of(spec.shape, (*loc, "shape")))
+    shape = shape_of(spec.shape, (*loc, "shape"))
+    fb = None if spec.feedback is None else _feedback_of(spec.feedback, n, m, (*loc, "feedback"))
+    return risk.Robot(model, uncertainty, shape, fb)
+
+
+def _feedback_of(spec: wire.Feedback, n: int, m: int, loc: Loc) -> Feedback:
+    """Closed-loop specification; the gains' horizon is checked with the controls."""
+    costs = {
+        name: None if value is None else matrix(value, (size, size), (*loc, name))
+        for name, value, size in (
+            ("state_cost", spec.state_cost, n),
+            ("control_cost", spec.control_cost, m),
+            ("terminal_cost", spec.terminal_cost, n),
+        )
+    }
+    if spec.gain == "lqr":
+        with located(*loc, extend=True):
+            return feedback_of(n, m, **costs, update_every=spec.update_every)
+    for name, value in costs.items():
+        if value is not None:
+            raise InvalidInputError('costs are for gain "lqr"; given gains take none', (*loc, name))
+    gains = [matrix(g, (m, n), (*loc, "gain", t)) for t, g in enumerate(spec.gain)]
+    with located(*loc, extend=True):
+        return feedback_of(
+            n,
+            m,
+            gain=np.stack(gains) if gains else np.zeros((0, m, n)),
+            update_every=spec.update_every,
+        )
 
 
 def _process_noise(spec: wire.Robot, dt: float, n: int, loc: Loc) -> np.ndarray:
@@ -232,16 +261,72 @@ def obstacles_of(specs: list[wire.Obstacle], where: Loc = ("body", "obstacles"))
     out = []
     for k, spec in enumerate(specs):
         loc: Loc = (*where, k)
+        centre_at_start(spec, loc)
+        cov = covariance(spec.cov, 2, (*loc, "cov"))
+        motion_spec = spec.motion
+        found = obstacle_motion(motion_spec, cov, (*loc, "motion"))
+        shape = spec.shape
+        if isinstance(found, moving.ConstantVelocity) and not isinstance(shape, wire.Circle):
+            assert isinstance(motion_spec, wire.ConstantVelocity)
+            if motion_spec.heading == "velocity":
+                with located(*loc, extend=True):
+                    heading = moving.velocity_heading(found)
+                shape = shape.model_copy(update={"yaw": shape.yaw + heading})
         out.append(
             Obstacle(
                 spec.id,
-                shape_of(spec.shape, (*loc, "shape")),
+                shape_of(shape, (*loc, "shape")),
                 np.asarray(spec.mean, dtype=float),
-                covariance(spec.cov, 2, (*loc, "cov")),
+                cov,
+                found,
             )
         )
     distinct_ids([o.id for o in out], where)
     return out
+
+
+def centre_at_start(spec: wire.Obstacle, loc: Loc) -> None:
+    """Refuse an obstacle without a centre mean, or a track whose first entry is not the
+    obstacle's ``mean`` and ``cov`` (omitted ones are filled from it by the wire)."""
+    motion_spec = spec.motion
+    if not isinstance(motion_spec, wire.Track):
+        if spec.mean is None:
+            raise InvalidInputError("required unless motion is a track", (*loc, "mean"))
+        return
+    for name, given, first in (
+        ("mean", spec.mean, motion_spec.mean[0]),
+        ("cov", spec.cov, motion_spec.cov[0]),
+    ):
+        if given != first:
+            raise InvalidInputError(
+                f"{given} differs from the track's first entry {first}: omit it, the track "
+                "gives the centre at every state",
+                (*loc, name),
+            )
+
+
+def obstacle_motion(
+    spec: wire.ConstantVelocity | wire.Track | None, centre_cov: np.ndarray, loc: Loc
+) -> moving.Motion | None:
+    """The engine's motion model of an obstacle (None: static); errors at ``loc``."""
+    if spec is None:
+        return None
+    # Shapes are checked here (full paths); the engine checks values and names its
+    # fields after "motion".
+    if isinstance(spec, wire.Track):
+        covs = np.array([matrix(c, (2, 2), (*loc, "cov", t)) for t, c in enumerate(spec.cov)])
+        with located(*loc[:-1], extend=True):
+            return moving.track(spec.mean, covs, independent=spec.correlation == "independent")
+
+    def optional(rows: list[list[float]] | None, *field: str) -> np.ndarray | None:
+        return None if rows is None else matrix(rows, (2, 2), (*loc, *field))
+
+    v = spec.velocity
+    velocity_cov = optional(v.cov, "velocity", "cov")
+    cross = optional(spec.position_velocity_cov, "position_velocity_cov")
+    walk = optional(spec.process_noise, "process_noise")
+    with located(*loc[:-1], extend=True):
+        return moving.constant_velocity(centre_cov, v.mean, velocity_cov, cross, walk)
 
 
 def grids_of(specs: list[wire.Grid], where: Loc = ("body", "grids")) -> list[risk.Grid]:
@@ -289,7 +374,15 @@ def sensors_of(specs: list[wire.Sensor]) -> list[risk.Sensor]:
         loc: Loc = ("body", "sensors", k)
         noise = covariance(spec.noise, 2, (*loc, "noise"))
         out.append(
-            risk.Sensor(spec.id, RangeBearingSensor(np.asarray(spec.landmarks, float), noise))
+            risk.Sensor(
+                spec.id,
+                RangeBearingSensor(
+                    np.asarray(spec.landmarks, float),
+                    noise,
+                    max_range=spec.max_range,
+                    field_of_view=spec.field_of_view,
+                ),
+            )
         )
     distinct_ids([s.id for s in out], ("body", "sensors"))
     return out

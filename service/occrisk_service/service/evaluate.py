@@ -65,7 +65,7 @@ class RiskService:
         world = self._world_of_risk_request(request)
         robot = convert.robot_of(request.robot)
         job = _Job("", robot, convert.controls_of(request.controls, robot), ("body", "controls"))
-        self._check_work([job], world, options)
+        self._check_work([job], world, options, request.sensors)
         sensors = convert.sensors_of(request.sensors)
         deadline = Deadline.after(self.settings.deadline_s)
         report = self._assess([job], world, sensors, options, self.progress, {}, deadline)[0]
@@ -106,7 +106,7 @@ class RiskService:
             assert robot is not None  # checked above
             controls = convert.controls_of(candidate.controls, robot, (*loc, "controls"), robot_loc)
             jobs.append(_Job(candidate.id, robot, controls, (*loc, "controls"), robot_loc))
-        self._check_work(jobs, world, options)
+        self._check_work(jobs, world, options, request.sensors)
         sensors = convert.sensors_of(request.sensors)
         paths: dict[str, Loc] = {k: ("body", "world", k) for k in WORLD_FIELDS}
         deadline = Deadline.after(self.settings.deadline_s)
@@ -131,9 +131,7 @@ class RiskService:
         sensors = convert.sensors_of(request.sensors)
         with convert.relocated({}):
             report = engine_risk.predict(robot, controls, sensors)
-        return responses.propagate_response(
-            report, warnings.propagate_warnings(robot, report.belief.mean)
-        )
+        return responses.propagate_response(report, warnings.propagate_warnings(robot, report))
 
     def put_world(self, world: wire.World) -> wire.WorldStored:
         """Store a world (``POST /v1/worlds``); its ref is its content hash."""
@@ -205,10 +203,16 @@ class RiskService:
         return MonteCarloOptions(spec.samples, seed, spec.return_samples)
 
     def _check_work(
-        self, jobs: Sequence[_Job], world: World, options: MonteCarloOptions | None
+        self,
+        jobs: Sequence[_Job],
+        world: World,
+        options: MonteCarloOptions | None,
+        sensors: Sequence[wire.Sensor],
     ) -> None:
         """The cost model over every candidate, before any engine work."""
         total = WorkEstimate()
+        # A closed-loop robot filters 2 measurements (range, bearing) per landmark.
+        measurements = sum(2 * len(s.landmarks) for s in sensors)
         for job in jobs:
             total = total + work_estimate(
                 job.robot.shape,
@@ -218,6 +222,8 @@ class RiskService:
                 obstacles=[o.shape for o in world.obstacles],
                 grids=[g.grid for g in world.grids],
                 returned_samples=0 if options is None else options.return_samples,
+                moving_obstacles=sum(o.motion is not None for o in world.obstacles),
+                filter_size=None if job.robot.feedback is None else measurements,
             )
         check_work(total, self.settings)
 

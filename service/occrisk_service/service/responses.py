@@ -19,6 +19,7 @@ def _list(a: np.ndarray | None) -> list | None:
 def _belief(report: risk.PropagationReport | risk.RiskReport) -> wire.BeliefOut:
     b = report.belief
     mc = getattr(report, "monte_carlo", None)
+    closed = report.closed_loop
     return wire.BeliefOut(
         mean=b.mean.tolist(),
         cov=b.cov.tolist(),
@@ -26,6 +27,8 @@ def _belief(report: risk.PropagationReport | risk.RiskReport) -> wire.BeliefOut:
         monte_carlo=None
         if mc is None
         else wire.Moments(mean=mc.mean.tolist(), cov=mc.cov.tolist()),
+        estimator_cov=None if closed is None else closed.estimator_cov.tolist(),
+        feedback_spectral_radius=None if closed is None else closed.spectral_radius.tolist(),
     )
 
 

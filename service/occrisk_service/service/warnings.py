@@ -16,13 +16,15 @@ code                        when
                             one-sided 95% upper bound is not (with the samples needed)
 ``analytic_disagrees``      an analytic value lies outside the Monte Carlo's 4-sigma
                             Wilson interval widened by the analytic's own error
+``feedback_unstable``,      the closed loop's findings (engine/feedback.py): a gain
+``feedback_without_...``    that amplifies deviations, feedback with nothing measured
 ==========================  =========================================================
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -30,7 +32,9 @@ from occrisk import wire
 
 from ..engine import grid as grid_mod
 from ..engine import risk
+from ..engine.feedback import ClosedLoopBelief
 from ..engine.intervals import clopper_pearson_upper, wilson_interval
+from ..engine.moving import centre_moments
 from ..engine.shapes import bounding_radius
 
 Loc = tuple[str | int, ...]
@@ -61,11 +65,14 @@ def _object_loc(paths: Mapping[str, Loc], kind: str, k: int) -> Loc:
 
 def _extent(robot: risk.Robot, world: risk.World, path: np.ndarray) -> float:
     """The scenario's size (m): the larger side of the box holding the mean path, the
-    obstacles and the grids, at least the robot's diameter."""
+    obstacles (a moving one along its mean track) and the grids, at least the robot's
+    diameter."""
     points = [path[:, :2]]
+    steps = path.shape[0] - 1
     for o in world.obstacles:
         r = bounding_radius(o.shape)
-        points.append(o.mean + np.array([[-r, -r], [r, r]]))
+        track = centre_moments(o.mean, o.cov, o.motion, steps, robot.model.dt)[0]
+        points += [track - r, track + r]
     for g in world.grids:
         grid = g.grid
         w, h = grid.width * grid.resolution, grid.height * grid.resolution
@@ -342,6 +349,17 @@ def _unknown_warnings(
     return out
 
 
+def _feedback_warnings(
+    closed: ClosedLoopBelief | None, paths: Mapping[str, Loc]
+) -> list[wire.ScenarioWarning]:
+    """The closed loop's own findings (a gain that destabilises the loop, feedback with
+    nothing measured), located at ``robot.feedback``."""
+    if closed is None:
+        return []
+    loc = (*paths.get("robot", ("body", "robot")), "feedback")
+    return [_warning(code, msg, loc) for code, msg in closed.warnings]
+
+
 def risk_warnings(
     robot: risk.Robot,
     world: risk.World,
@@ -358,6 +376,7 @@ def risk_warnings(
     return [
         *_start_warnings(report, paths),
         *variance_warnings(robot, world, report.belief.mean, paths),
+        *_feedback_warnings(report.closed_loop, paths),
         *_unknown_warnings(robot, world, report, paths),
         *_inconclusive_warnings(report, threshold, paths),
         *_agreement_warnings(report, paths),
@@ -365,7 +384,11 @@ def risk_warnings(
 
 
 def propagate_warnings(
-    robot: risk.Robot, path: np.ndarray, paths: Sequence[tuple[str, Loc]] = ()
+    robot: risk.Robot, report: risk.PropagationReport
 ) -> list[wire.ScenarioWarning]:
-    """The variance warnings of a propagation (there is no world to collide with)."""
-    return variance_warnings(robot, risk.World(), path, dict(paths))
+    """The warnings of a propagation: variances and the closed loop (there is no world
+    to collide with)."""
+    return [
+        *variance_warnings(robot, risk.World(), report.belief.mean, {}),
+        *_feedback_warnings(report.closed_loop, {}),
+    ]

@@ -271,11 +271,21 @@
     return 0;
   }
 
+  /** An obstacle as drawn: at its centre at t = 0 (a track may give it as its first entry). */
+  function atStart(o) {
+    const track = o && o.motion && o.motion.type === "track" ? o.motion : null;
+    return {
+      ...o,
+      mean: o.mean || (track && track.mean ? track.mean[0] : [0, 0]),
+      cov: o.cov || (track && track.cov ? track.cov[0] : null),
+    };
+  }
+
   /** The obstacles and grids of a request, inline or in an inline world. */
   function worldOf(req) {
     const w = req && req.world && typeof req.world === "object" ? req.world : req || {};
     return {
-      obstacles: Array.isArray(w.obstacles) ? w.obstacles : [],
+      obstacles: Array.isArray(w.obstacles) ? w.obstacles.map(atStart) : [],
       grids: Array.isArray(w.grids) ? w.grids : [],
       ref: req && req.world && req.world.ref ? req.world.ref : null,
     };
