@@ -247,7 +247,7 @@ def test_process_noise_given_both_ways_is_refused(service):
 def test_the_crop_of_the_unknown_cells_check_changes_no_probability(yaw):
     from occrisk_service.engine import grid as grid_mod
     from occrisk_service.engine.shapes import rectangle
-    from occrisk_service.service.warnings import _crop
+    from occrisk_service.service.warnings import _crop, _window
 
     rng = np.random.default_rng(4)
     p = np.where(rng.random((150, 200)) < 0.2, rng.random((150, 200)), 0.0)
@@ -260,7 +260,8 @@ def test_the_crop_of_the_unknown_cells_check_changes_no_probability(yaw):
     pose_cov = np.diag([0.04, 0.02, 0.05])[None]
     shape = rectangle(0.5, 0.3, 0.0)
     reach = 8 * 0.2 + 0.3 + 0.1
-    cropped = _crop(full, p, mean, reach)
+    window = _window(full, mean, reach)
+    cropped = _crop(full, p[window[0]], window)
     assert cropped.n_cells < full.n_cells / 4
     np.testing.assert_allclose(
         grid_mod.p_collision_gaussian(cropped, shape, pose_mean, pose_cov),

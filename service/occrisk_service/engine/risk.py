@@ -582,7 +582,7 @@ def _assess_all(
             _monte_carlo_all(candidates, world, monte_carlo, progress, deadline, sensors)
         )
     # Whether each grid has a possibly occupied cell: once, not once per candidate.
-    occupied = [bool(np.any(g.grid.probabilities > 0)) for g in world.grids]
+    occupied = [g.grid.possibly_occupied for g in world.grids]
     return [
         _report(world, occupied, *parts)
         for parts in zip(predictions, obstacle_analytic, grid_analytic, sampled, strict=True)

@@ -353,7 +353,8 @@ def grids_of(specs: list[wire.Grid], where: Loc = ("body", "grids")) -> list[ris
             else:
                 occupancy = np.asarray(data)
                 probabilities = grid_mod.probabilities_from_ros(occupancy, spec.unknown_probability)
-                unknown = (occupancy == -1).reshape(spec.height, spec.width)
+                mask = (occupancy == -1).reshape(spec.height, spec.width)
+                unknown = mask if mask.any() else None  # no mask without unknown cells
         with located(*loc, extend=True):
             g = grid_mod.OccupancyGrid(
                 np.asarray(spec.origin, dtype=float),

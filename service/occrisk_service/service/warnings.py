@@ -285,24 +285,31 @@ def _inconclusive_warnings(
 CROP_SIGMAS = 8.0
 
 
-def _crop(
-    grid: grid_mod.OccupancyGrid, probabilities: np.ndarray, mean: np.ndarray, reach: float
-) -> grid_mod.OccupancyGrid:
-    """The part of ``grid`` (with cell ``probabilities`` (height, width)) within ``reach``
-    (m) of the position ``mean``: the same cells in the same place, so a belief that
-    cannot leave it sees the same probabilities, at a cost set by the belief, not the map."""
+def _window(
+    grid: grid_mod.OccupancyGrid, mean: np.ndarray, reach: float
+) -> tuple[tuple[slice, slice], np.ndarray]:
+    """The cells of ``grid`` within ``reach`` (m) of the position ``mean``: their
+    (rows, columns) slices and the world position of the window's corner."""
     h = grid.resolution
     c, s = math.cos(grid.yaw), math.sin(grid.yaw)
     dx, dy = mean[:2] - grid.origin
     local = np.array([c * dx + s * dy, -s * dx + c * dy])  # R(-yaw) (mean - origin)
-    i0, j0 = np.clip(np.floor((local - reach) / h).astype(int), 0, [grid.width, grid.height])
-    i1, j1 = np.clip(np.ceil((local + reach) / h).astype(int), 0, [grid.width, grid.height])
-    i1, j1 = max(i1, i0 + 1), max(j1, j0 + 1)
-    i0, j0 = min(i0, grid.width - 1), min(j0, grid.height - 1)
+    size = np.array([grid.width, grid.height])
+    first = np.clip(np.floor((local - reach) / h).astype(int), 0, size - 1)
+    last = np.maximum(np.clip(np.ceil((local + reach) / h).astype(int), 0, size), first + 1)
+    (i0, j0), (i1, j1) = first, last
     corner = grid.origin + np.array([c * i0 * h - s * j0 * h, s * i0 * h + c * j0 * h])
-    return grid_mod.OccupancyGrid(
-        corner, h, int(i1 - i0), int(j1 - j0), probabilities[j0:j1, i0:i1], yaw=grid.yaw
-    )
+    return (slice(j0, j1), slice(i0, i1)), corner
+
+
+def _crop(
+    grid: grid_mod.OccupancyGrid, cells: np.ndarray, window: tuple[tuple[slice, slice], np.ndarray]
+) -> grid_mod.OccupancyGrid:
+    """A grid of the window's ``cells`` (probabilities, the window's shape) in the
+    window's place: the same cells as ``grid`` there, at a cost set by the window."""
+    (rows, cols), corner = window
+    height, width = rows.stop - rows.start, cols.stop - cols.start
+    return grid_mod.OccupancyGrid(corner, grid.resolution, width, height, cells, yaw=grid.yaw)
 
 
 def _unknown_warnings(
@@ -311,22 +318,25 @@ def _unknown_warnings(
     out = []
     pose_mean, pose_cov = risk.pose_moments(robot, report.belief)
     for k, (g, result) in enumerate(zip(world.grids, report.grids, strict=True)):
-        unknown = g.unknown
-        if unknown is None or not unknown.any():
+        if g.unknown is None:  # no unknown cell (convert keeps no mask then)
             continue
         values = result.p_collision.analytic
         t = int(np.argmax(values))
         if values[t] < UNKNOWN_FLOOR:
             continue
-        # Both values on the same crop around state t's belief, so they differ only by
-        # the unknown cells.
+        # Both values on the same window about state t's belief, so they differ only by
+        # the unknown cells; the window holds every point of the Gaussian rule.
         sd = math.sqrt(max(0.0, float(np.linalg.eigvalsh(pose_cov[t, :2, :2])[-1])))
         reach = CROP_SIGMAS * sd + bounding_radius(robot.shape) + g.grid.resolution
-        p = g.grid.probabilities.reshape(g.grid.height, g.grid.width)
+        window = _window(g.grid, pose_mean[t], reach)
+        p = g.grid.probabilities.reshape(g.grid.height, g.grid.width)[window[0]]
+        unknown = g.unknown[window[0]]
+        if not unknown.any():
+            continue
         with_unknown, known_only = (
             float(
                 grid_mod.p_collision_gaussian(
-                    _crop(g.grid, cells, pose_mean[t], reach),
+                    _crop(g.grid, cells, window),
                     robot.shape,
                     pose_mean[t : t + 1],
                     pose_cov[t : t + 1],

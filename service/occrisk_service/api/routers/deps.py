@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import Depends, Request
+from fastapi import Depends, Request, Response
+from pydantic import BaseModel
 
 from occrisk import wire
 
@@ -17,6 +18,14 @@ def get_service(request: Request) -> RiskService:
 
 
 Service = Annotated[RiskService, Depends(get_service)]
+
+
+def answer(model: BaseModel) -> Response:
+    """A wire model as the response body, serialised once by pydantic. The service built
+    it from the wire models, so FastAPI's own check and re-encoding of a returned model
+    (validate, dump, jsonable_encoder, json.dumps) would repeat work for a large answer;
+    the route's ``response_model`` still documents it."""
+    return Response(model.model_dump_json(), media_type="application/json")
 
 _REASONS = {
     400: 'the body is not valid JSON; loc is ["body"]',

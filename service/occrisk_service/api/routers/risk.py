@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Body
+from fastapi import APIRouter, Body, Response
 
 from occrisk import wire
 
 from .. import examples
-from .deps import COMPUTE_ERRORS, Service
+from .deps import COMPUTE_ERRORS, Service, answer
 
 router = APIRouter(prefix="/v1", tags=["risk"])
 
@@ -20,9 +20,9 @@ router = APIRouter(prefix="/v1", tags=["risk"])
 )
 def post_risk(
     request: Annotated[wire.RiskRequest, Body(openapi_examples=examples.risk())], service: Service
-) -> wire.RiskResponse:
+) -> Response:
     """Per-step and whole-trajectory collision probabilities, analytic and Monte Carlo."""
-    return service.risk(request)
+    return answer(service.risk(request))
 
 
 @router.post(
@@ -34,9 +34,9 @@ def post_risk(
 def post_risk_batch(
     request: Annotated[wire.BatchRequest, Body(openapi_examples=examples.batch())],
     service: Service,
-) -> wire.BatchResponse:
+) -> Response:
     """Many candidate trajectories against one world, with common random numbers."""
-    return service.risk_batch(request)
+    return answer(service.risk_batch(request))
 
 
 @router.post(
@@ -48,6 +48,6 @@ def post_risk_batch(
 def post_propagate(
     request: Annotated[wire.PropagateRequest, Body(openapi_examples=examples.propagate())],
     service: Service,
-) -> wire.PropagateResponse:
+) -> Response:
     """Analytic belief at every state and predicted measurements (no collision checks)."""
-    return service.propagate(request)
+    return answer(service.propagate(request))
