@@ -27,6 +27,7 @@ def answer(model: BaseModel) -> Response:
     the route's ``response_model`` still documents it."""
     return Response(model.model_dump_json(), media_type="application/json")
 
+
 _REASONS = {
     400: 'the body is not valid JSON; loc is ["body"]',
     401: "no valid API key (Authorization: Bearer <key>), when keys are configured",
