@@ -269,3 +269,14 @@ def test_the_crop_of_the_unknown_cells_check_changes_no_probability(yaw):
         rtol=1e-12,
         atol=1e-15,
     )
+
+
+def test_a_process_noise_rate_warning_names_the_rate(service):
+    robot = circle_robot(process_noise=None, process_noise_rate=np.diag([1e4, 1e4, 1.0]).tolist())
+    response = service.risk(
+        wire.RiskRequest.model_validate({"robot": robot, "controls": [[1.0, 0.0]] * 10})
+    )
+    (w,) = response.warnings
+    assert w.code == "implausible_variance"
+    assert w.loc == ["body", "robot", "process_noise_rate"]
+    assert "process_noise_rate x dt" in w.msg

@@ -262,7 +262,12 @@ def obstacles_of(specs: list[wire.Obstacle], where: Loc = ("body", "obstacles"))
     for k, spec in enumerate(specs):
         loc: Loc = (*where, k)
         centre_at_start(spec, loc)
-        cov = covariance(spec.cov, 2, (*loc, "cov"))
+        # A track's first cov stands in for an omitted obstacle cov (the wire copies it):
+        # its errors are the track's.
+        cov_loc: Loc = (*loc, "cov")
+        if isinstance(spec.motion, wire.Track) and spec.cov == spec.motion.cov[0]:
+            cov_loc = (*loc, "motion", "cov", 0)
+        cov = covariance(spec.cov, 2, cov_loc)
         motion_spec = spec.motion
         found = obstacle_motion(motion_spec, cov, (*loc, "motion"))
         shape = spec.shape

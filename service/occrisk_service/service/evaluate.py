@@ -41,6 +41,8 @@ class _Job:
     controls: np.ndarray
     controls_loc: Loc
     robot_loc: Loc = ("body", "robot")
+    #: The robot field that gave its process noise (per step or per second), for warnings.
+    noise_field: str = "process_noise"
 
 
 @dataclass(eq=False)
@@ -64,15 +66,26 @@ class RiskService:
         options = self._monte_carlo(request.monte_carlo)
         world = self._world_of_risk_request(request)
         robot = convert.robot_of(request.robot)
-        job = _Job("", robot, convert.controls_of(request.controls, robot), ("body", "controls"))
+        job = _Job(
+            "",
+            robot,
+            convert.controls_of(request.controls, robot),
+            ("body", "controls"),
+            noise_field=_noise_field(request.robot),
+        )
         self._check_work([job], world, options, request.sensors)
         sensors = convert.sensors_of(request.sensors)
         deadline = Deadline.after(self.settings.deadline_s)
-        report = self._assess([job], world, sensors, options, self.progress, {}, deadline)[0]
         prefix: Loc = ("body",) if request.world is None else ("body", "world")
         paths = {k: (*prefix, k) for k in WORLD_FIELDS}
+        report = self._assess([job], world, sensors, options, self.progress, paths, deadline)[0]
         found = warnings.risk_warnings(
-            robot, world, report, threshold=request.threshold, paths=paths
+            robot,
+            world,
+            report,
+            threshold=request.threshold,
+            paths=paths,
+            noise_field=job.noise_field,
         )
         return responses.risk_response(report, found)
 
@@ -105,7 +118,13 @@ class RiskService:
                 )
             assert robot is not None  # checked above
             controls = convert.controls_of(candidate.controls, robot, (*loc, "controls"), robot_loc)
-            jobs.append(_Job(candidate.id, robot, controls, (*loc, "controls"), robot_loc))
+            spec = candidate.robot or request.robot
+            assert spec is not None
+            jobs.append(
+                _Job(
+                    candidate.id, robot, controls, (*loc, "controls"), robot_loc, _noise_field(spec)
+                )
+            )
         self._check_work(jobs, world, options, request.sensors)
         sensors = convert.sensors_of(request.sensors)
         paths: dict[str, Loc] = {k: ("body", "world", k) for k in WORLD_FIELDS}
@@ -119,6 +138,7 @@ class RiskService:
                 report,
                 threshold=request.threshold,
                 paths={**paths, "robot": job.robot_loc},
+                noise_field=job.noise_field,
             )
             results.append(responses.candidate_result(job.id, report, request.detail, found))
         return wire.BatchResponse(results=results)
@@ -131,7 +151,8 @@ class RiskService:
         sensors = convert.sensors_of(request.sensors)
         with convert.relocated({}):
             report = engine_risk.predict(robot, controls, sensors)
-        return responses.propagate_response(report, warnings.propagate_warnings(robot, report))
+        found = warnings.propagate_warnings(robot, report, _noise_field(request.robot))
+        return responses.propagate_response(report, found)
 
     def put_world(self, world: wire.World) -> wire.WorldStored:
         """Store a world (``POST /v1/worlds``); its ref is its content hash."""
@@ -254,11 +275,16 @@ class RiskService:
             # "obstacles", 0); give them request paths.
             loc: tuple[str | int, ...] = exc.loc
             controls_loc: Loc = ("body", "controls")
+            robot_loc: Loc = ("body", "robot")
+            message = exc.message
             index = loc[1] if len(loc) > 1 and loc[0] == "candidates" else None
             if isinstance(index, int):
-                loc, controls_loc = loc[2:], jobs[index].controls_loc
-            with convert.relocated({"controls": controls_loc, **paths}):
-                raise InvalidInputError(exc.message, loc) from None
+                job = jobs[index]
+                loc, controls_loc, robot_loc = loc[2:], job.controls_loc, job.robot_loc
+                if len(jobs) > 1 and job.id:  # a world error: say whose horizon met it
+                    message = f"candidate {job.id!r}: {message}"
+            with convert.relocated({"controls": controls_loc, "robot": robot_loc, **paths}):
+                raise InvalidInputError(message, loc) from None
         for report in reports:
             mc = report.monte_carlo
             usage.record(
@@ -267,3 +293,8 @@ class RiskService:
                 candidates=1,
             )
         return reports
+
+
+def _noise_field(spec: wire.Robot) -> str:
+    """The robot field that gave the process noise."""
+    return "process_noise_rate" if spec.process_noise_rate is not None else "process_noise"

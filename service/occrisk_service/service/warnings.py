@@ -94,6 +94,7 @@ def variance_warnings(
     world: risk.World,
     path: np.ndarray,
     paths: Mapping[str, Loc],
+    noise_field: str = "process_noise",
 ) -> list[wire.ScenarioWarning]:
     """Variances no real robot or obstacle has: usually degrees given for radians, or a
     variance given for a standard deviation.
@@ -102,6 +103,9 @@ def variance_warnings(
     ----------
     path : array (T+1, n)
         The mean states, for the scenario's extent.
+    noise_field : str
+        The robot field that gave the process noise: ``process_noise`` (per step) or
+        ``process_noise_rate`` (per second; the per-step Q = rate x dt is judged).
     """
     robot_loc = paths.get("robot", ("body", "robot"))
     extent = _extent(robot, world, path)
@@ -110,7 +114,12 @@ def variance_warnings(
     out = []
     for field, cov, what in (
         ("belief", unc.cov0, "the initial belief's"),
-        ("process_noise", unc.process_noise, "the per-step process noise's"),
+        (
+            noise_field,
+            unc.process_noise,
+            "the per-step process noise's"
+            + (" (process_noise_rate x dt)" if noise_field == "process_noise_rate" else ""),
+        ),
     ):
         loc = (*robot_loc, field, "cov") if field == "belief" else (*robot_loc, field)
         if h is not None and cov[h, h] > math.pi**2:
@@ -377,6 +386,7 @@ def risk_warnings(
     *,
     threshold: float,
     paths: Mapping[str, Loc],
+    noise_field: str = "process_noise",
 ) -> list[wire.ScenarioWarning]:
     """Every warning of a risk report, in the order of the table above.
 
@@ -385,7 +395,7 @@ def risk_warnings(
     """
     return [
         *_start_warnings(report, paths),
-        *variance_warnings(robot, world, report.belief.mean, paths),
+        *variance_warnings(robot, world, report.belief.mean, paths, noise_field),
         *_feedback_warnings(report.closed_loop, paths),
         *_unknown_warnings(robot, world, report, paths),
         *_inconclusive_warnings(report, threshold, paths),
@@ -394,11 +404,11 @@ def risk_warnings(
 
 
 def propagate_warnings(
-    robot: risk.Robot, report: risk.PropagationReport
+    robot: risk.Robot, report: risk.PropagationReport, noise_field: str = "process_noise"
 ) -> list[wire.ScenarioWarning]:
     """The warnings of a propagation: variances and the closed loop (there is no world
     to collide with)."""
     return [
-        *variance_warnings(robot, risk.World(), report.belief.mean, {}),
+        *variance_warnings(robot, risk.World(), report.belief.mean, {}, noise_field),
         *_feedback_warnings(report.closed_loop, {}),
     ]
