@@ -24,10 +24,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.spatial import ConvexHull
 
 from occrisk_service.engine import fcl_adapter, geometry
-from occrisk_service.engine.errors import InvalidInputError
 from occrisk_service.engine.gaussian import sample_normal
 from occrisk_service.engine.geometry import (
     PosedRobot,
@@ -50,6 +48,7 @@ from occrisk_service.engine.shapes import (
 )
 
 from ..conftest import uncertainty
+from .random_shapes import random_convex
 
 #: Closer than this (m) to touching, the exact separation is not compared (rounding).
 EXACT_TIE = 1e-9
@@ -67,22 +66,8 @@ KINDS = ["circle", "rectangle", "hull"]
 
 
 def random_shape(kind: str, rng: np.random.Generator) -> Shape:
-    """A circle, a rectangle with a random yaw, or the convex hull of 3-12 random points
-    about a random offset (so the body origin is sometimes outside the shape)."""
-    size = 10 ** rng.uniform(-1.3, 0.0)
-    if kind == "circle":
-        return Circle(size)
-    if kind == "rectangle":
-        return rectangle(size, size * rng.uniform(0.1, 1.0), yaw=rng.uniform(-np.pi, np.pi))
-    while True:
-        points = rng.uniform(-1, 1, (int(rng.integers(3, 13)), 2)) * size
-        points += rng.normal(0, 0.5 * size, 2)
-        hull = ConvexHull(points)
-        if hull.volume > 1e-3 * size**2:  # not a sliver
-            try:
-                return Polygon(points[hull.vertices])  # counter-clockwise in 2-D
-            except InvalidInputError:  # three hull vertices (nearly) collinear: redraw
-                continue
+    """A circle, a rectangle or the hull of 3-12 random points (:func:`random_convex`)."""
+    return random_convex(kind, rng)
 
 
 def support(shape: Shape, direction: np.ndarray) -> np.ndarray:

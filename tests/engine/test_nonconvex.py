@@ -56,6 +56,7 @@ from occrisk_service.engine.shapes import (
 )
 
 from ..conftest import uncertainty
+from .random_shapes import random_convex
 
 EXACT_TIE = 1e-9
 FCL_TIE = 2e-6
@@ -94,27 +95,10 @@ def random_nonconvex(kind: str, rng: np.random.Generator) -> SimplePolygon:
             return shape
 
 
-def random_convex(kind: str, rng: np.random.Generator) -> Shape:
-    size = 10 ** rng.uniform(-1.3, 0.0)
-    if kind == "circle":
-        return Circle(size)
-    if kind == "rectangle":
-        return rectangle(size, size * rng.uniform(0.1, 1.0), yaw=rng.uniform(-np.pi, np.pi))
-    while True:
-        points = rng.uniform(-1, 1, (int(rng.integers(3, 9)), 2)) * size
-        points += rng.normal(0, 0.5 * size, 2)
-        hull = ConvexHull(points)
-        if hull.volume > 1e-2 * size**2:
-            try:
-                return Polygon(points[hull.vertices])
-            except InvalidInputError:
-                continue
-
-
 def random_shape(kind: str, rng: np.random.Generator) -> Shape:
     if kind in ("L", "U", "star", "bigstar"):
         return random_nonconvex(kind, rng)
-    return random_convex(kind, rng)
+    return random_convex(kind, rng, max_points=8, min_area=1e-2)
 
 
 # --------------------------------------------------------------------------- reference

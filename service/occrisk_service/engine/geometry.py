@@ -207,35 +207,8 @@ def part_plan(robot_shape: Shape, obstacle_shape: Shape) -> PartPlan:
 
 
 def sampled_collisions(robot: PosedRobot, obstacle_shape: Shape, centres: ArrayLike) -> BoolArray:
-    """Whether the robot at each sampled pose overlaps the obstacle at its sampled centre.
-
-    :func:`sampled_collisions_counted` without the count of FCL queries.
-
-    Parameters
-    ----------
-    robot : PosedRobot
-        The robot's shape at its sampled poses (N, T+1, 3); reuse one object for all
-        obstacles so the per-pose work is done once.
-    obstacle_shape : Circle, Polygon or SimplePolygon
-        The obstacle's body-frame shape (its fixed yaw applied), posed at each centre
-        with no further rotation.
-    centres : array_like (N, 2) or (N, T+1, 2)
-        The obstacle centre of each sampled trajectory (m), drawn once per trajectory
-        (a static obstacle), or at each state (a moving one: ``centres[s, t]``).
-
-    Returns
-    -------
-    hits : array (N, T+1) of bool
-        ``hits[s, t]``: robot at ``poses[s, t]`` overlaps the obstacle at ``centres[s]``
-        (or ``centres[s, t]``).
-
-    Raises
-    ------
-    TypeError
-        If ``obstacle_shape`` is not a Circle or Polygon (or SimplePolygon).
-    ValueError
-        If ``centres`` does not have shape (N, 2) or (N, T+1, 2), or is not finite.
-    """
+    """``hits`` (N, T+1) of :func:`sampled_collisions_counted` (same parameters and
+    errors), without the count of FCL queries."""
     return sampled_collisions_counted(robot, obstacle_shape, centres).hits
 
 

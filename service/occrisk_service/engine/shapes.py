@@ -128,8 +128,35 @@ class Circle:
         return self
 
 
+class _Vertices:
+    """What a polygon, convex or not, derives from its ``vertices`` (K, 2), counter-
+    clockwise in the body frame: edge normals, bounding radius, vertex count, area."""
+
+    vertices: FloatArray
+
+    @cached_property
+    def edge_normals(self) -> FloatArray:
+        """Outward unit normals (K, 2) of the edges ``v[k] -> v[k+1]``."""
+        n = _edge_normals(self.vertices)
+        n.setflags(write=False)
+        return n
+
+    @property
+    def bounding_radius(self) -> float:
+        """The largest vertex distance from the body origin (m)."""
+        return float(np.max(np.linalg.norm(self.vertices, axis=1)))
+
+    @property
+    def vertex_count(self) -> int:
+        return int(self.vertices.shape[0])
+
+    @property
+    def area(self) -> float:
+        return _shoelace(self.vertices)
+
+
 @dataclass(frozen=True, eq=False)
-class Polygon:
+class Polygon(_Vertices):
     """A convex polygon with ``vertices`` (K, 2) in the body frame, counter-clockwise.
 
     Raises
@@ -167,13 +194,6 @@ class Polygon:
 
     is_convex = True
 
-    @cached_property
-    def edge_normals(self) -> FloatArray:
-        """Outward unit normals (K, 2) of the edges ``v[k] -> v[k+1]``."""
-        n = _edge_normals(self.vertices)
-        n.setflags(write=False)
-        return n
-
     @property
     def hull(self) -> Polygon:
         return self
@@ -181,11 +201,6 @@ class Polygon:
     @property
     def convex_parts(self) -> tuple[Polygon]:
         return (self,)
-
-    @property
-    def bounding_radius(self) -> float:
-        """The largest vertex distance from the body origin (m)."""
-        return float(np.max(np.linalg.norm(self.vertices, axis=1)))
 
     @property
     def inscribed_radius(self) -> float:
@@ -196,21 +211,13 @@ class Polygon:
         d = np.einsum("kj,kj->k", self.edge_normals, self.vertices)
         return float(max(0.0, d.min()))
 
-    @property
-    def vertex_count(self) -> int:
-        return int(self.vertices.shape[0])
-
-    @property
-    def area(self) -> float:
-        return _shoelace(self.vertices)
-
     def rotated(self, angle: float) -> Polygon:
         """The polygon turned by ``angle`` (rad) about its body origin."""
         return Polygon(self.vertices @ rotation(angle).T)
 
 
 @dataclass(frozen=True, eq=False)
-class SimplePolygon:
+class SimplePolygon(_Vertices):
     """A simple (non-self-intersecting) polygon, convex or not.
 
     ``vertices`` (K, 2) in the body frame, counter-clockwise after normalisation
@@ -263,18 +270,6 @@ class SimplePolygon:
     is_convex = False
 
     @cached_property
-    def edge_normals(self) -> FloatArray:
-        """Outward unit normals (K, 2) of the edges ``v[k] -> v[k+1]``."""
-        n = _edge_normals(self.vertices)
-        n.setflags(write=False)
-        return n
-
-    @property
-    def bounding_radius(self) -> float:
-        """The largest vertex distance from the body origin (m)."""
-        return float(np.max(np.linalg.norm(self.vertices, axis=1)))
-
-    @cached_property
     def inscribed_radius(self) -> float:
         """The distance from the body origin to the nearest edge (m) if the origin is
         inside, else 0: the largest origin-centred disc inside the polygon."""
@@ -290,14 +285,6 @@ class SimplePolygon:
         length2 = np.sum(e * e, axis=1)
         t = np.clip(np.einsum("kj,kj->k", -v, e) / length2, 0.0, 1.0)
         return float(np.min(np.linalg.norm(v + t[:, None] * e, axis=1)))
-
-    @property
-    def vertex_count(self) -> int:
-        return int(self.vertices.shape[0])
-
-    @property
-    def area(self) -> float:
-        return _shoelace(self.vertices)
 
     def rotated(self, angle: float) -> SimplePolygon:
         """The polygon turned by ``angle`` (rad) about its body origin (the
