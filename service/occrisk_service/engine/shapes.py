@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Self
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -87,8 +88,22 @@ def _as_vertices(vertices: ArrayLike) -> FloatArray:
     return v
 
 
+class _Convex:
+    """A convex shape is its own hull and its only convex part."""
+
+    is_convex = True
+
+    @property
+    def hull(self) -> Self:
+        return self
+
+    @property
+    def convex_parts(self) -> tuple[Self]:
+        return (self,)
+
+
 @dataclass(frozen=True)
-class Circle:
+class Circle(_Convex):
     """A disc of ``radius`` (m) centred on the body origin."""
 
     radius: float
@@ -96,16 +111,6 @@ class Circle:
     def __post_init__(self) -> None:
         if not (np.isfinite(self.radius) and self.radius > 0):
             raise InvalidInputError("radius must be a finite number > 0", ("radius",))
-
-    is_convex = True
-
-    @property
-    def hull(self) -> Circle:
-        return self
-
-    @property
-    def convex_parts(self) -> tuple[Circle]:
-        return (self,)
 
     @property
     def bounding_radius(self) -> float:
@@ -156,7 +161,7 @@ class _Vertices:
 
 
 @dataclass(frozen=True, eq=False)
-class Polygon(_Vertices):
+class Polygon(_Convex, _Vertices):
     """A convex polygon with ``vertices`` (K, 2) in the body frame, counter-clockwise.
 
     Raises
@@ -191,16 +196,6 @@ class Polygon(_Vertices):
             )
         v.setflags(write=False)
         object.__setattr__(self, "vertices", v)
-
-    is_convex = True
-
-    @property
-    def hull(self) -> Polygon:
-        return self
-
-    @property
-    def convex_parts(self) -> tuple[Polygon]:
-        return (self,)
 
     @property
     def inscribed_radius(self) -> float:
