@@ -114,7 +114,10 @@ class MonteCarloOptions:
     """``samples`` trajectories, every random stream derived from ``seed``
     (:class:`streams.Streams`); the first ``return_samples`` of them (K, 0 <= K <=
     samples) are returned whole with their first collisions
-    (:attr:`MonteCarloSummary.trajectories`). K changes no other number.
+    (:attr:`MonteCarloSummary.trajectories`). K changes no other number. With
+    ``moments`` False the sample mean and covariance of the states are not formed
+    (:attr:`MonteCarloSummary.mean` and ``cov`` are None): a caller that shows only
+    probabilities saves their work; no other number changes.
 
     Raises
     ------
@@ -126,6 +129,7 @@ class MonteCarloOptions:
     samples: int
     seed: int
     return_samples: int = 0
+    moments: bool = True
 
     def __post_init__(self) -> None:
         if self.samples < 1:
@@ -251,10 +255,10 @@ class MonteCarloSummary:
     ----------
     samples, seed : int
         As asked (:class:`MonteCarloOptions`).
-    mean : array (T+1, n)
-        Sample mean of the states at t = 0..T.
-    cov : array (T+1, n, n)
-        Unbiased sample covariance of the states.
+    mean : array (T+1, n) or None
+        Sample mean of the states at t = 0..T (None unless ``MonteCarloOptions.moments``).
+    cov : array (T+1, n, n) or None
+        Unbiased sample covariance of the states (None as ``mean``).
     fcl_queries : int
         Sampled pairs that FCL decided (0 unless a shape is non-convex).
     trajectories : array (K, T+1, n) or None
@@ -269,8 +273,8 @@ class MonteCarloSummary:
 
     samples: int
     seed: int
-    mean: FloatArray
-    cov: FloatArray
+    mean: FloatArray | None
+    cov: FloatArray | None
     fcl_queries: int
     trajectories: FloatArray | None = None
     first_collisions: list[tuple[int, str] | None] = field(default_factory=list)
@@ -798,10 +802,10 @@ class _Run:
     queries, and the first K trajectories with their first collisions (state index,
     object index)."""
 
-    def __init__(self, objects: int, steps: int, n_state: int, keep: int) -> None:
+    def __init__(self, objects: int, steps: int, n_state: int, keep: int, moments: bool) -> None:
         self.counts = np.zeros((objects, steps + 1), dtype=np.int64)
         self.any_hit = 0
-        self.moments = MomentAccumulator()
+        self.moments = MomentAccumulator() if moments else None
         self.fcl_queries = 0
         self.kept = np.empty((keep, steps + 1, n_state))
         self.first_state = np.full(keep, steps + 1, dtype=np.int64)  # T+1: none yet
@@ -821,9 +825,11 @@ class _Run:
         self.first_object[start + earlier] = obj
 
     def summary(self, ids: list[str], options: MonteCarloOptions) -> MonteCarloSummary:
-        mean, cov = self.moments.result()
-        if not np.all(np.isfinite(cov)):
-            raise _overflowed("the sample covariance")
+        mean = cov = None
+        if self.moments is not None:
+            mean, cov = self.moments.result()
+            if not np.all(np.isfinite(cov)):
+                raise _overflowed("the sample covariance")
         steps = self.kept.shape[1] - 1
         first: list[tuple[int, str] | None] = [
             None if t > steps else (int(t), ids[j])
@@ -879,7 +885,13 @@ def _monte_carlo_all(
     grid_seeds = [streams.grid_seed(g.id) for g in world.grids]
     objects = len(world.obstacles) + len(world.grids)
     runs = [
-        _Run(objects, c.controls.shape[0], c.robot.model.n_state, options.return_samples)
+        _Run(
+            objects,
+            c.controls.shape[0],
+            c.robot.model.n_state,
+            options.return_samples,
+            options.moments,
+        )
         for c in candidates
     ]
     done = 0  # sample-trajectories of all candidates
@@ -975,12 +987,19 @@ def _chunk(
         states, _ = simulate_many(robot.model, robot.uncertainty, controls, draws)
     count, size, t1 = states.shape[:3]
     start = draws.start
-    means, scatters = chunk_moments(states)
+    if runs[part[0]].moments is not None:
+        means, scatters = chunk_moments(states)
+    else:
+        # Only finiteness: one sum per candidate and state component.
+        means, scatters = states.sum(axis=1), None
     for c, k in enumerate(part):
-        # A non-finite state makes the mean non-finite: no separate pass to find it.
+        # A non-finite state makes the mean (or sum) non-finite: no separate pass.
         if not np.all(np.isfinite(means[c])):
             raise _CandidateError(k, _overflowed("sampled states"))
-        runs[k].moments.add_moments(size, means[c], scatters[c])
+        accumulator = runs[k].moments
+        if accumulator is not None:
+            assert scatters is not None
+            accumulator.add_moments(size, means[c], scatters[c])
         keep = min(runs[k].kept.shape[0], draws.stop) - start
         if keep > 0:
             runs[k].kept[start : start + keep] = states[c, :keep]

@@ -42,6 +42,10 @@ OBSTACLE_VELOCITY = 8
 #: A moving obstacle's walk w_0..w_{T-1}, or an independent track's z_1..z_T, per step,
 #: keyed by its id.
 OBSTACLE_STEPS = 9
+#: The scrambles of the randomized quasi-Monte Carlo estimator (:mod:`conditional_qmc`).
+QMC_SCRAMBLE = 10
+#: The draws of the importance-sampling estimator (:mod:`importance`).
+IMPORTANCE_DRAWS = 11
 
 
 def id_key(object_id: str) -> int:

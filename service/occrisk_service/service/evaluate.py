@@ -103,7 +103,8 @@ class RiskService:
                 )
             self._check_robot_request(robot_spec, candidate.controls, request.sensors)
         convert.distinct_ids([c.id for c in request.candidates], ("body", "candidates"))
-        options = self._monte_carlo(request.monte_carlo)
+        # A summary shows no belief: the sample moments are not formed.
+        options = self._monte_carlo(request.monte_carlo, moments=request.detail == "full")
         world = self._resolve_world(request.world, ("body", "world"))
         default = None if request.robot is None else convert.robot_of(request.robot)
         jobs = []
@@ -210,7 +211,9 @@ class RiskService:
         self._check_world(spec)
         return convert.world_of(spec, loc)
 
-    def _monte_carlo(self, spec: wire.MonteCarlo | None) -> MonteCarloOptions | None:
+    def _monte_carlo(
+        self, spec: wire.MonteCarlo | None, *, moments: bool = True
+    ) -> MonteCarloOptions | None:
         if spec is None:
             return None
         check("max_samples", spec.samples, self.settings.max_samples)
@@ -221,7 +224,7 @@ class RiskService:
                 ("body", "monte_carlo", "return_samples"),
             )
         seed = secrets.randbits(63) if spec.seed is None else spec.seed
-        return MonteCarloOptions(spec.samples, seed, spec.return_samples)
+        return MonteCarloOptions(spec.samples, seed, spec.return_samples, moments)
 
     def _check_work(
         self,

@@ -25,7 +25,7 @@ def _belief(report: risk.PropagationReport | risk.RiskReport) -> wire.BeliefOut:
         cov=b.cov.tolist(),
         method="exact" if b.exact else "linearized",
         monte_carlo=None
-        if mc is None
+        if mc is None or mc.mean is None or mc.cov is None
         else wire.Moments(mean=mc.mean.tolist(), cov=mc.cov.tolist()),
         estimator_cov=None if closed is None else closed.estimator_cov.tolist(),
         feedback_spectral_radius=None if closed is None else closed.spectral_radius.tolist(),
