@@ -35,7 +35,7 @@ import time
 from collections.abc import Awaitable, Callable, Sequence
 from pathlib import Path
 from types import ModuleType
-from typing import Any, NoReturn, TextIO, TypeVar
+from typing import Any, NoReturn, TextIO, TypeVar, get_args
 
 import httpx
 import numpy as np
@@ -46,6 +46,7 @@ from .client import AsyncRiskClient
 from .errors import OccriskError, StatusError, TransportError, format_loc
 from .local import SERVICE_MODULE, LocalRiskClient
 from .results import CollisionSeries, RiskResult
+from .wire import EstimatorName, TrajectoryBound
 
 __all__ = ["main"]
 
@@ -140,6 +141,10 @@ def _seconds(text: str) -> float:
     return value
 
 
+#: The estimator names ``--estimator`` accepts (those of ``monte_carlo.estimators``).
+ESTIMATORS: tuple[str, ...] = get_args(EstimatorName)
+
+
 def _add_evaluation_options(command: argparse.ArgumentParser) -> None:
     """The options ``assess`` and ``plot`` share: the scenario, where it is computed,
     the threshold, the seed and the connection's timeout and retries."""
@@ -163,6 +168,15 @@ def _add_evaluation_options(command: argparse.ArgumentParser) -> None:
     )
     command.add_argument(
         "--seed", type=_natural, metavar="S", help="Monte Carlo seed, replacing the scenario's"
+    )
+    command.add_argument(
+        "--bound",
+        choices=get_args(TrajectoryBound),
+        default=None,
+        help=(
+            "analytic trajectory upper bound: union, or hunter (tighter near obstacles, "
+            "costs more); default: the scenario's, else union"
+        ),
     )
     command.add_argument(
         "--timeout",
@@ -226,6 +240,17 @@ def build_parser() -> argparse.ArgumentParser:
         type=_natural,
         metavar="N",
         help="Monte Carlo samples, replacing the scenario's (0: analytic only)",
+    )
+    assess.add_argument(
+        "--estimator",
+        action="append",
+        choices=ESTIMATORS,
+        dest="estimators",
+        metavar="NAME",
+        help=(
+            "a Monte Carlo estimator to run, repeatable, replacing the scenario's list: "
+            f"{', '.join(ESTIMATORS)} (default: the scenario's, else plain)"
+        ),
     )
     assess.set_defaults(run=_assess)
 
@@ -418,19 +443,26 @@ def load_scenario(path: str) -> dict[str, Any]:
     return scenario
 
 
-def apply_overrides(scenario: dict[str, Any], samples: int | None, seed: int | None) -> None:
-    """Set ``monte_carlo.samples`` / ``.seed`` from the command line (samples 0: drop it)."""
+def apply_overrides(
+    scenario: dict[str, Any],
+    samples: int | None,
+    seed: int | None,
+    estimators: list[str] | None = None,
+) -> None:
+    """Set ``monte_carlo.samples`` / ``.seed`` / ``.estimators`` from the command line
+    (samples 0: drop the Monte Carlo)."""
+    needs = [name for name, value in (("--seed", seed), ("--estimator", estimators)) if value]
     if samples == 0:
-        if seed is not None:
-            raise UsageError("--seed needs Monte Carlo, but --samples is 0", ["--seed"])
+        if needs:
+            raise UsageError(f"{needs[0]} needs Monte Carlo, but --samples is 0", needs[:1])
         scenario.pop("monte_carlo", None)
         return
     current = scenario.get("monte_carlo")
-    if samples is None and seed is None:
+    if samples is None and not needs:
         return
     if current is None and samples is None:
         raise UsageError(
-            "--seed needs Monte Carlo: give --samples N or a monte_carlo block", ["--seed"]
+            f"{needs[0]} needs Monte Carlo: give --samples N or a monte_carlo block", needs[:1]
         )
     if current is not None and not isinstance(current, dict):
         return  # malformed: leave it to validation, which names the field
@@ -439,6 +471,8 @@ def apply_overrides(scenario: dict[str, Any], samples: int | None, seed: int | N
         updated["samples"] = samples
     if seed is not None:
         updated["seed"] = seed
+    if estimators:
+        updated["estimators"] = list(dict.fromkeys(estimators))
     scenario["monte_carlo"] = updated
 
 
@@ -541,7 +575,9 @@ def _evaluate(
 def _assess(args: argparse.Namespace) -> int:
     base_url = _service_url(args)
     scenario = load_scenario(args.scenario)
-    apply_overrides(scenario, args.samples, args.seed)
+    apply_overrides(scenario, args.samples, args.seed, args.estimators)
+    if args.bound is not None:
+        scenario["trajectory_bound"] = args.bound
     args.threshold = apply_threshold(scenario, args.threshold)
     result, source = _evaluate(args, scenario, base_url)
     if args.json:
@@ -600,6 +636,8 @@ def _plot(args: argparse.Namespace) -> int:
     base_url = _service_url(args)
     scenario = load_scenario(args.scenario)
     apply_overrides(scenario, None, args.seed)
+    if args.bound is not None:
+        scenario["trajectory_bound"] = args.bound
     ask_for_samples(scenario, args.samples)
     args.threshold = apply_threshold(scenario, args.threshold)
     result, source = _evaluate(args, scenario, base_url)
@@ -657,6 +695,11 @@ def _peak_row(kind: str, name: str, p: CollisionSeries, times: np.ndarray) -> li
     ]
 
 
+def _headline(method: str) -> str:
+    """A method string's first clause (what the number is, without its assumptions)."""
+    return method.split(":")[0].split(";")[0]
+
+
 def render(result: RiskResult, threshold: float, *, scenario: str, service: str) -> str:
     """The human-readable report of ``occrisk assess``."""
     steps = result.times.size - 1
@@ -690,7 +733,7 @@ def render(result: RiskResult, threshold: float, *, scenario: str, service: str)
     t = result.trajectory.p_collision
     lines += ["", "Trajectory collision probability (any state, any object)"]
     rows = [
-        ["upper bound", fmt_p(t.upper_bound), "", "union bound of the per-step analytic terms"],
+        ["upper bound", fmt_p(t.upper_bound), "", _headline(t.upper_bound_method)],
         ["lower bound", fmt_p(t.lower_bound), "", "largest single exact or lower-bound term"],
     ]
     if t.monte_carlo is not None and t.monte_carlo_ci95 is not None:
@@ -700,6 +743,12 @@ def render(result: RiskResult, threshold: float, *, scenario: str, service: str)
         rows.append(
             ["  exact 95%", fmt_p(t.monte_carlo_upper_bound), "", "one-sided Clopper-Pearson bound"]
         )
+    for e in t.estimates:
+        lo, hi = (float(v) for v in e.ci95)
+        note = f"{e.samples} samples" + (
+            "" if e.effective_samples is None else f", effective {e.effective_samples:.0f}"
+        )
+        rows.append([e.name, fmt_p(float(e.value)), f"[{fmt_p(lo)}, {fmt_p(hi)}]", note])
     lines += _table(rows, right={1})
 
     value, source = t.decision_bound()

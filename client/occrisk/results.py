@@ -107,6 +107,53 @@ class Belief(GaussianSeries):
 
 
 @dataclass(frozen=True, eq=False)
+class Estimate:
+    """One estimator's answer beside plain sampling.
+
+    Attributes
+    ----------
+    name : {"conditional_qmc", "importance", "plain"}
+    value : ndarray (T+1,) per state, or a 0-d array for the trajectory
+    ci95 : ndarray (T+1, 2) or (2,)
+        95% interval (low, high).
+    samples : int
+        Robot trajectories used.
+    method : str
+        How it was obtained and what the interval assumes.
+    effective_samples : float or None
+        Importance sampling's effective sample size.
+    """
+
+    name: str
+    value: FloatArray
+    ci95: FloatArray
+    samples: int
+    method: str
+    effective_samples: float | None
+
+    @classmethod
+    def from_wire(cls, raw: wire.StateEstimate | wire.TrajectoryEstimate) -> Estimate:
+        return cls(
+            raw.name,
+            _array(raw.value),
+            _array(raw.ci95),
+            raw.samples,
+            raw.method,
+            raw.effective_samples,
+        )
+
+
+def _estimate(estimates: Sequence[Estimate], name: str) -> Estimate:
+    for e in estimates:
+        if e.name == name:
+            return e
+    known = [e.name for e in estimates]
+    raise KeyError(
+        f"no {name!r} estimate; this result has {known} (ask with monte_carlo.estimators)"
+    )
+
+
+@dataclass(frozen=True, eq=False)
 class CollisionSeries:
     """Per-state collision probabilities of one obstacle or grid, t = 0..T.
 
@@ -122,6 +169,12 @@ class CollisionSeries:
         Fraction of sampled trajectories in collision at each state.
     monte_carlo_ci95 : ndarray (T+1, 2) or None
         Wilson 95% interval (low, high) of each.
+    analytic_upper_bound : ndarray (T+1,) or None
+        A true upper bound where ``analytic`` is an estimate (grids).
+    analytic_ci95 : ndarray (T+1, 2) or None
+        The 95% interval of an analytic estimate (grids).
+    estimates : tuple of Estimate
+        The estimators besides plain sampling (``monte_carlo.estimators``).
     raw : wire.PCollision
     """
 
@@ -131,7 +184,14 @@ class CollisionSeries:
     analytic_lower_bound: FloatArray | None
     monte_carlo: FloatArray | None
     monte_carlo_ci95: FloatArray | None
+    analytic_upper_bound: FloatArray | None
+    analytic_ci95: FloatArray | None
+    estimates: tuple[Estimate, ...]
     raw: wire.PCollision = field(repr=False)
+
+    def estimate(self, name: str) -> Estimate:
+        """The estimate of estimator ``name`` (KeyError naming those present)."""
+        return _estimate(self.estimates, name)
 
     @classmethod
     def from_wire(cls, raw: wire.PCollision) -> CollisionSeries:
@@ -142,6 +202,9 @@ class CollisionSeries:
             _optional(raw.analytic_lower_bound),
             _optional(raw.monte_carlo),
             None if raw.monte_carlo_ci95 is None else _array(raw.monte_carlo_ci95).reshape(-1, 2),
+            _optional(raw.analytic_upper_bound),
+            None if raw.analytic_ci95 is None else _array(raw.analytic_ci95).reshape(-1, 2),
+            tuple(Estimate.from_wire(e) for e in raw.estimates),
             raw,
         )
 
@@ -213,6 +276,8 @@ class TrajectoryCollision:
         Its one-sided exact (Clopper-Pearson) 95% upper confidence bound.
     decision : wire.Decision
         The number decisions use (``value``, ``source``, ``method``).
+    estimates : tuple of Estimate
+        The estimators besides plain sampling (``monte_carlo.estimators``).
     raw : wire.TrajectoryPCollision
     """
 
@@ -224,7 +289,12 @@ class TrajectoryCollision:
     monte_carlo_ci95: tuple[float, float] | None
     monte_carlo_upper_bound: float | None
     decision: wire.Decision
+    estimates: tuple[Estimate, ...]
     raw: wire.TrajectoryPCollision = field(repr=False)
+
+    def estimate(self, name: str) -> Estimate:
+        """The estimate of estimator ``name`` (KeyError naming those present)."""
+        return _estimate(self.estimates, name)
 
     def decision_bound(self) -> tuple[float, str]:
         """The number to hold against a risk budget, and its field name.
@@ -259,6 +329,7 @@ class TrajectoryCollision:
             None if ci is None else (float(ci[0]), float(ci[1])),
             raw.monte_carlo_upper_bound,
             raw.decision,
+            tuple(Estimate.from_wire(e) for e in raw.estimates),
             raw,
         )
 

@@ -15,7 +15,15 @@ import math
 from collections.abc import Sequence
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    field_validator,
+    model_validator,
+)
 
 #: Largest magnitude accepted for any number (m, rad, s and their squares alike): far
 #: beyond any physical robot, and small enough that squares and sums stay finite.
@@ -37,6 +45,24 @@ OutMatrix = list[list[float]]
 Point = Annotated[list[Finite], Field(min_length=2, max_length=2)]
 Interval = Annotated[list[float], Field(min_length=2, max_length=2)]
 AnalyticKind = Literal["exact", "upper_bound", "estimate"]
+#: The Monte Carlo estimators: plain sampling (the estimate of record) and the two
+#: variance-reduced ones (conditional on the robot sample with randomized Sobol points;
+#: importance sampling toward the most likely collisions, for rare events).
+EstimatorName = Literal["plain", "conditional_qmc", "importance"]
+#: The analytic trajectory upper bound: the union bound over states and objects, or
+#: Hunter's bound over consecutive states (tighter near obstacles, ~1-3 ms per pair).
+TrajectoryBound = Literal["union", "hunter"]
+
+
+def _trajectory_bound_field() -> Any:
+    return Field(
+        default="union",
+        description=(
+            "analytic trajectory upper bound: union (sum of the per-state terms) or hunter "
+            "(minus lower bounds on collision at consecutive states: tighter near obstacles, "
+            "about 1-3 ms per pair of states that matters)"
+        ),
+    )
 
 
 class _Model(BaseModel):
@@ -380,6 +406,10 @@ class Sensor(_Model):
     )
 
 
+def _plain_only() -> list[EstimatorName]:
+    return ["plain"]
+
+
 class MonteCarlo(_Model):
     """``samples`` whole trajectories; every random stream (initial state, parameters,
     control and process noise, each obstacle and grid by its id) is derived from
@@ -404,6 +434,22 @@ class MonteCarlo(_Model):
             "plots; at most samples and the server's limit"
         ),
     )
+    estimators: list[EstimatorName] = Field(
+        default_factory=_plain_only,
+        min_length=1,
+        description=(
+            "estimators to run, each with samples robot trajectories: plain (the estimate "
+            "of record: monte_carlo, monte_carlo_ci95), conditional_qmc, importance (listed "
+            "under estimates); without plain no plain run is made"
+        ),
+    )
+
+    @field_validator("estimators")
+    @classmethod
+    def _distinct_estimators(cls, value: list[EstimatorName]) -> list[EstimatorName]:
+        if len(set(value)) != len(value):
+            raise ValueError(f"estimators must be distinct, got {value}")
+        return value
 
 
 class World(_Model):
@@ -467,6 +513,7 @@ class RiskRequest(PropagateRequest):
     world: WorldSpec | None = None
     monte_carlo: MonteCarlo | None = None
     threshold: Threshold = _threshold_field()
+    trajectory_bound: TrajectoryBound = _trajectory_bound_field()
 
 
 class Candidate(_Model):
@@ -492,6 +539,7 @@ class BatchRequest(_Model):
     sensors: list[Sensor] = Field(default_factory=list)
     monte_carlo: MonteCarlo | None = None
     threshold: Threshold = _threshold_field()
+    trajectory_bound: TrajectoryBound = _trajectory_bound_field()
     detail: Literal["full", "summary"] = Field(
         default="full",
         description=(
@@ -534,17 +582,50 @@ class BeliefOut(_Model):
     )
 
 
+class StateEstimate(_Model):
+    """One estimator's per-state probabilities (T+1) with their 95% intervals."""
+
+    name: EstimatorName
+    value: list[float]
+    ci95: list[Interval]
+    samples: int = Field(description="robot trajectories used")
+    method: str
+    effective_samples: float | None = Field(
+        default=None, description="importance sampling: (sum w)^2 / sum w^2"
+    )
+
+
+class TrajectoryEstimate(_Model):
+    """One estimator's P(any collision) with its 95% interval."""
+
+    name: EstimatorName
+    value: float
+    ci95: Interval
+    samples: int
+    method: str
+    effective_samples: float | None = None
+
+
 class PCollision(_Model):
     """Per-state collision probabilities. ``analytic_kind`` qualifies ``analytic`` for
-    the Gaussian belief above; ``monte_carlo`` is the fraction of sampled trajectories
-    in collision at each state, with its Wilson 95% interval."""
+    the Gaussian belief above (a grid's is an estimate, with its interval and true
+    bounds); ``monte_carlo`` is the fraction of sampled trajectories in collision at
+    each state, with its Wilson 95% interval; ``estimates`` the other estimators'."""
 
     analytic: list[float]
     analytic_method: str
     analytic_kind: AnalyticKind
     analytic_lower_bound: list[float] | None = None
+    analytic_upper_bound: list[float] | None = Field(
+        default=None, description="a true upper bound where analytic is an estimate (grids)"
+    )
+    analytic_ci95: list[Interval] | None = Field(
+        default=None, description="95% interval of an analytic estimate (grids: randomized QMC)"
+    )
+    analytic_bound_method: str | None = None
     monte_carlo: list[float] | None = None
     monte_carlo_ci95: list[Interval] | None = None
+    estimates: list[StateEstimate] = Field(default_factory=list)
 
 
 class Relative(_Model):
@@ -597,6 +678,7 @@ class TrajectoryPCollision(_Model):
     monte_carlo_ci95: Interval | None = None
     monte_carlo_upper_bound: float | None = None
     decision: Decision
+    estimates: list[TrajectoryEstimate] = Field(default_factory=list)
 
 
 class TrajectoryRisk(_Model):

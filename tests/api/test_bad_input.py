@@ -141,6 +141,19 @@ CASES: list[tuple[str, tuple, object, tuple]] = [
     ("negative samples", ("monte_carlo", "samples"), -5, ("body", "monte_carlo", "samples")),
     ("boolean samples", ("monte_carlo", "samples"), True, ("body", "monte_carlo", "samples")),
     (
+        "unknown estimator",
+        ("monte_carlo", "estimators"),
+        ["plain", "magic"],
+        ("body", "monte_carlo", "estimators", 1),
+    ),
+    (
+        "repeated estimator",
+        ("monte_carlo", "estimators"),
+        ["plain", "plain"],
+        ("body", "monte_carlo", "estimators"),
+    ),
+    ("no estimator", ("monte_carlo", "estimators"), [], ("body", "monte_carlo", "estimators")),
+    (
         "radius below a nanometre",
         ("robot", "shape", "radius"),
         1e-12,

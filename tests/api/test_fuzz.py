@@ -145,7 +145,8 @@ def probabilities_make_sense(
 ) -> None:
     """A 200 of /v1/risk and /v1/risk/batch: every probability in [0, 1], every Monte
     Carlo estimate inside its interval (per state, per object's peak, per trajectory),
-    the lower bounds below the values they bound, and one belief per state."""
+    the lower bounds below the values they bound (a grid's estimate between its bounds),
+    every other estimator's estimate inside its interval, and one belief per state."""
     if response.status_code != 200 or case.operation.path not in ("/v1/risk", "/v1/risk/batch"):
         return
     body = response.json()
@@ -158,6 +159,11 @@ def probabilities_make_sense(
                 assert len(series["analytic"]) == n_states
                 _check_probabilities(series["analytic"], series.get("analytic_lower_bound"))
                 _check_estimates(series.get("monte_carlo"), series.get("monte_carlo_ci95"))
+                if series.get("analytic_upper_bound") is not None:  # an estimate's bounds
+                    _check_probabilities(series["analytic_upper_bound"], series["analytic"])
+                    _check_estimates(series["analytic"], series["analytic_ci95"])
+                for estimate in series.get("estimates", []):
+                    _check_estimates(estimate["value"], estimate["ci95"])
         for peak in [p["peak"] for p in result.get("peaks", [])]:
             _check_probabilities([peak["analytic"]], None)
             mc = peak.get("monte_carlo")
@@ -167,6 +173,8 @@ def probabilities_make_sense(
         _check_probabilities([upper], None if lower is None else [lower])
         mc = trajectory.get("monte_carlo")
         _check_estimates(None if mc is None else [mc], _listed(trajectory.get("monte_carlo_ci95")))
+        for estimate in trajectory.get("estimates", []):
+            _check_estimates([estimate["value"]], [estimate["ci95"]])
 
 
 def _listed(interval: list[float] | None) -> list[list[float]] | None:

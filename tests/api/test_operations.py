@@ -157,7 +157,7 @@ def test_over_the_queue_is_503_with_retry_after_and_healthz_still_answers():
     body = lab_request()
     body["monte_carlo"]["samples"] = 40_000
 
-    async def run() -> tuple[list[int], list[str | None], int]:
+    async def run() -> tuple[list[int], list[str | None], int, str]:
         transport = httpx.ASGITransport(app=app)
         async with httpx.AsyncClient(transport=transport, base_url="http://t") as http:
             heavy = [http.post("/v1/risk", json=body, timeout=120) for _ in range(4)]
@@ -165,15 +165,19 @@ def test_over_the_queue_is_503_with_retry_after_and_healthz_still_answers():
             await asyncio.sleep(0.05)
             health = await http.get("/healthz")
             answers = await asyncio.gather(*tasks)
+            metrics = await http.get("/metrics")
         return (
             [a.status_code for a in answers],
             [a.headers.get("retry-after") for a in answers if a.status_code == 503],
             health.status_code,
+            metrics.text,
         )
 
-    statuses, retry_after, health = asyncio.run(run())
+    statuses, retry_after, health, metrics = asyncio.run(run())
     assert sorted(statuses) == [200, 200, 503, 503]  # one computing, one waiting
     assert retry_after == ["1", "1"] and health == 200
+    # Shed before routing, still counted under their route.
+    assert 'occrisk_requests_total{route="/v1/risk",status="503"} 2.0' in metrics
 
 
 def test_a_body_that_stalls_is_408_and_the_connection_closes():

@@ -509,3 +509,36 @@ def test_plot_needs_an_output(capsys, write, scenario):
         cli.main(["plot", write(scenario), "--local"])
     assert info.value.code == 2
     assert "the following arguments are required: -o/--output" in capsys.readouterr().err
+
+
+def test_bound_and_estimators_from_the_command_line(capsys, write, scenario):
+    status, out, err = run(
+        capsys,
+        "assess",
+        write(scenario),
+        "--local",
+        "--bound",
+        "hunter",
+        "--samples",
+        "256",
+        "--estimator",
+        "plain",
+        "--estimator",
+        "importance",
+    )
+    assert status in (0, 1), err
+    lines = out.splitlines()
+    (upper,) = [line for line in lines if line.split()[:2] == ["upper", "bound"]]
+    assert "Hunter bound" in upper  # the obstacle is near for several states
+    (row,) = [line for line in lines if line.split()[:1] == ["importance"]]
+    assert "256 samples" in row and "effective" in row
+    cells = row.replace("[", " ").replace("]", " ").replace(",", " ").split()
+    value, lo, hi = (float(x) for x in cells[1:4])
+    assert 0 <= lo <= value <= hi <= 1
+    assert "sampling  256 Monte Carlo trajectories" in out
+
+
+def test_an_estimator_needs_monte_carlo(capsys, write, scenario):
+    scenario.pop("monte_carlo")
+    status, _, err = run(capsys, "assess", write(scenario), "--local", "--estimator", "importance")
+    assert status == 2 and "--estimator needs Monte Carlo" in err

@@ -751,3 +751,47 @@ def test_the_case_hypothesis_found_is_zero_not_one():
     mean = np.array([[0.60784009, 0.94665486]])
     cov = np.array([[[3.16227766e-12, 0.0], [0.0, 3.16227766e-14]]])
     assert p_disc(mean, cov, 1.0)[0] == 0.0
+
+
+def _ref_log_chord_mass(alpha: float, width: float) -> float:
+    """log(Phi(alpha) - Phi(alpha - width)) in 60-digit arithmetic from the float inputs
+    (the width, not beta = width - alpha rounded: a narrow chord's mass is its width's)."""
+    with mp.workdps(60):
+        a, w = mp.mpf(alpha), mp.mpf(width)
+        return float(mp.log(mp.ncdf(a) - mp.ncdf(a - w)))
+
+
+def test_log_chord_mass_against_mpmath_in_every_branch():
+    """Each way _log_chord_mass computes the normal mass of a chord, including on both
+    sides of the switches between them: alpha > 0 (erf), narrow chords (Gauss-Legendre),
+    wider ones from erfc and, beyond alpha = -20 sqrt(2), from erfcx; the upper argument
+    past erfc's cap of 26. Absolute error of the log (the integrand's relative error)
+    within a few ulps of max(1, |log|)."""
+    reach = disc._ERFC_REACH
+    rng = np.random.default_rng(17)
+    alphas = np.concatenate(
+        [
+            rng.uniform(0.0, 9.0, 40),  # straddling 0
+            -rng.uniform(0.0, 40.0, 80),  # lower tail
+            [-reach * (1 + 1e-12), -reach * (1 - 1e-12), -reach, -0.0, 1e-300, -1e-300],
+        ]
+    )
+    widths = np.concatenate([10.0 ** rng.uniform(-8, 1.5, alphas.size - 6), [3.0] * 6])
+    betas = widths - alphas
+    rows = [(a, b, w) for a, b, w in zip(alphas, betas, widths, strict=True) if b >= 0]
+    # Narrow-chord switch w (w - 2 a) = 1 from both sides, and beta beyond the cap.
+    for low in (-0.5, -3.0, -12.0):
+        w0 = low + math.sqrt(low * low + 1.0)
+        rows += [(low, w - low, w) for w in (w0 * (1 - 1e-9), w0, w0 * (1 + 1e-9))]
+    rows += [(-2.0, 40.0, 38.0), (-20.0, 40.0, 20.0), (-30.0, 50.0, 20.0)]
+    al, be, wi = (np.array(c) for c in zip(*rows, strict=True))
+    with np.errstate(all="ignore"):
+        got = disc._log_chord_mass(al, be, wi)
+    ref = np.array([_ref_log_chord_mass(x, y) for x, y in zip(al, wi, strict=True)])
+    err = np.abs(got - ref) / np.maximum(1.0, np.abs(ref))
+    assert np.all(np.isfinite(got)) and err.max() <= 2e-14, (err.max(), rows[int(err.argmax())])
+    # Every branch was exercised.
+    inner = al > 0
+    narrow = ~inner & (wi * (wi - 2 * al) <= 1)
+    wide = ~inner & ~narrow
+    assert inner.any() and narrow.any() and (wide & (al >= -reach)).any() and (al < -reach).any()

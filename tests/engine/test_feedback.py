@@ -685,3 +685,27 @@ def test_closed_loop_monte_carlo_streams():
     )
     np.testing.assert_array_equal(direct.states, kept[1])
     assert closed.closed_loop is not None and open_loop.closed_loop is None
+
+
+# --------------------------------------------------------------------------- lag covariance
+
+
+def test_closed_loop_lag_covariance_matches_sampled_trajectories():
+    """Cov(x_{t+1}, x_t) of the linear loop (exact there) within 4 SE of the sample
+    cross-covariance of simulated closed-loop trajectories, and passed on by belief()."""
+    model, unc, controls = _linear_case(12)
+    gains = lqr_gains(model, unc, controls, np.diag([4.0, 4.0, 0.5, 0.5]), 0.2 * np.eye(2))
+    sensor = LinearMeasurement(C_POS, R_POS)
+    exact = closed_loop_belief(model, unc, controls, gains, (sensor,), 2)
+    assert exact.lag_cov is not None and exact.lag_cov.shape == (12, 4, 4)
+    assert exact.belief().lag_cov is exact.lag_cov
+    count = 20_000
+    normals = _normals(np.random.default_rng(12), count, 12, 4, 2, 0, [2])
+    x = simulate_closed_loop(model, unc, controls, gains, normals, (sensor,), 2).states
+    d = x - x.mean(axis=0)
+    lag = np.einsum("nti,ntj->tij", d[:, 1:], d[:, :-1]) / (count - 1)
+    var = np.diagonal(exact.cov, axis1=1, axis2=2)
+    se = np.sqrt(var[1:, :, None] * var[:-1, None, :] + exact.lag_cov**2) / np.sqrt(count - 1)
+    assert_within_se(lag, exact.lag_cov, se + 1e-10)
+    # Not the trivial answer: consecutive states are strongly correlated.
+    assert np.all(np.diagonal(exact.lag_cov, axis1=1, axis2=2)[:, :2] > 0.3 * var[:-1, :2])

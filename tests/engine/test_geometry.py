@@ -488,3 +488,53 @@ def test_signed_distance_against_dense_boundary_sampling(x, y, name):
     inside = np.all(np.einsum("kj,kj->k", point - v, polygon.edge_normals) <= 0)
     d = float(signed_distance(point, polygon))
     assert d == pytest.approx(-nearest if inside else nearest, abs=1e-3)
+
+
+def _sample_inner(poses: np.ndarray) -> np.ndarray:
+    """The same poses laid out as sampling.simulate_many lays them out: the sample axis
+    inner in memory (a view of a (T+1, 3, N) array)."""
+    base = np.empty((poses.shape[1], 3, poses.shape[0]))
+    base[...] = poses.transpose(1, 2, 0)
+    view = base.transpose(2, 0, 1)
+    assert view.strides[0] < view.strides[1]
+    return view
+
+
+@pytest.mark.parametrize("layout", ["c_order", "sample_inner"])
+@pytest.mark.parametrize("moving", [False, True])
+@pytest.mark.parametrize("block", [1, 7, 32768])
+def test_circle_pairs_in_either_layout_and_any_block_split(layout, moving, block, monkeypatch):
+    """The blocked circle-circle test, in both memory layouts of the poses and with blocks
+    that do not divide the poses evenly, against the closed form |p - c| <= r1 + r2."""
+    monkeypatch.setattr(geometry, "_ROW_BLOCK", block)
+    rng = np.random.default_rng(11)
+    n, steps, r1, r2 = 37, 9, 0.3, 0.45
+    centres = rng.uniform(-2, 2, (n, steps, 2) if moving else (n, 2))
+    near = centres if moving else centres[:, None, :]
+    rel = rng.normal(0, r1 + r2, (n, steps, 2))
+    poses = np.concatenate([near + rel, rng.uniform(-3, 3, (n, steps, 1))], axis=-1)
+    laid = poses if layout == "c_order" else _sample_inner(poses)
+    hits = sampled_collisions(PosedRobot(Circle(r1), laid), Circle(r2), centres)
+    assert hits.shape == (n, steps) and hits.dtype == bool and hits.flags.c_contiguous
+    gap = np.hypot(*(poses[..., :2] - near).transpose(2, 0, 1)) - (r1 + r2)
+    clear = np.abs(gap) > 1e-12
+    assert clear.mean() > 0.99 and 0.2 < hits.mean() < 0.8
+    np.testing.assert_array_equal(hits[clear], gap[clear] <= 0)
+    # Both layouts (and any blocking) give the same bits.
+    other = poses if layout != "c_order" else _sample_inner(poses)
+    np.testing.assert_array_equal(
+        hits, sampled_collisions(PosedRobot(Circle(r1), other), Circle(r2), centres)
+    )
+
+
+@pytest.mark.parametrize("layout", ["c_order", "sample_inner"])
+def test_touching_circles_collide_exactly_at_the_summed_radius(layout):
+    """Dyadic coordinates make every step exact: a 3-4-5 offset of length exactly
+    r1 + r2 = 5/8 is a collision, one 2^-20 m further is not."""
+    offsets = np.array([[3 / 8, 4 / 8], [3 / 8, 4 / 8 + 2**-20], [-5 / 8, 0.0], [0.0, 0.0]])
+    centres = np.array([[1.5, -2.25]] * 4)
+    poses = np.concatenate([centres + offsets, np.zeros((4, 1))], axis=1)[:, None, :]
+    poses = np.repeat(poses, 3, axis=1)  # (4, 3, 3)
+    laid = poses if layout == "c_order" else _sample_inner(poses)
+    hits = sampled_collisions(PosedRobot(Circle(0.25), laid), Circle(0.375), centres)
+    np.testing.assert_array_equal(hits, np.array([[True] * 3, [False] * 3, [True] * 3, [True] * 3]))

@@ -110,3 +110,30 @@ def test_elementwise_models_step_each_row_as_alone(model: MotionModel):
 def test_models_with_matrix_products_do_not_claim_elementwise():
     # A BLAS product's rounding depends on the row count: linear models step alone.
     assert {m.name for m in MODELS if m.elementwise} == {"unicycle", "bicycle"}
+
+
+@pytest.mark.parametrize("model", [m for m in MODELS if m.elementwise], ids=lambda m: m.name)
+def test_step_rows_is_step_bit_for_bit(model: MotionModel):
+    """The component-major step the Monte Carlo uses computes every state exactly as
+    ``step`` does, with controls and parameters broadcast as simulate_many passes them
+    ((m, C, 1) or (m, C, N) controls, (p, 1, N) parameters)."""
+    rng = np.random.default_rng(5)
+    n, m, p = model.n_state, model.n_control, model.nominal_parameters.size
+    count, samples = 3, 401
+    x = rng.normal(size=(n, count, samples))
+    theta = model.nominal_parameters[:, None, None] + 0.01 * rng.normal(size=(p, 1, samples))
+    for u in (0.5 * rng.normal(size=(m, count, samples)), rng.normal(size=(m, count, 1))):
+        out = np.empty_like(x)
+        model.step_rows(x, u, theta, out)
+        rows = lambda a: np.broadcast_to(a, (a.shape[0], count, samples)).reshape(a.shape[0], -1).T  # noqa: E731
+        expected = model.step(rows(x), rows(u), rows(theta))
+        assert np.array_equal(out.reshape(n, -1).T, expected)
+    assert model.has_step_rows
+
+
+def test_models_with_matrix_products_have_no_step_rows():
+    assert {m.name for m in MODELS if m.has_step_rows} == {"unicycle", "bicycle"}
+    with pytest.raises(NotImplementedError):
+        PointModel(dt=0.1).step_rows(
+            np.zeros((2, 1)), np.zeros((2, 1)), np.zeros((0, 1)), np.zeros((2, 1))
+        )

@@ -25,6 +25,7 @@ from occrisk_service.engine.errors import InvalidInputError
 from occrisk_service.engine.region import (
     minkowski_sum,
     p_convex_polygon,
+    p_convex_polygons,
     p_rounded_polygon_bound,
     p_rounded_polygon_bounds,
 )
@@ -669,3 +670,62 @@ def test_one_rounded_bound_names_a_bad_side():
     with pytest.raises(InvalidInputError, match="side") as info:
         p_rounded_polygon_bound(GOOD_MEAN, GOOD_COV, SQUARE, 0.5, "middle")
     assert info.value.loc == ("side",)
+
+
+# --------------------------------------------------------------------------- one polygon per row
+
+
+def test_polygon_per_row_equals_one_polygon_at_a_time():
+    """p_convex_polygons: each row equals p_convex_polygon of its own polygon (an
+    independent call per row), with rows padded by repeated vertices, listed clockwise,
+    or starting at any vertex; singular covariances included."""
+    rng = np.random.default_rng(8)
+    rows, width = 60, 12
+    means, covs, polys, expected = [], [], [], []
+    for i in range(rows):
+        pts = rng.normal(size=(rng.integers(3, 10), 2)) * rng.uniform(0.2, 2.0)
+        hull = pts[ConvexHull(pts).vertices]  # counter-clockwise
+        m = rng.normal(size=2)
+        f = rng.normal(size=(2, 2)) * rng.uniform(0.05, 1.0)
+        c = f @ f.T if i % 10 else (np.zeros((2, 2)) if i % 20 == 0 else np.outer(f[0], f[0]))
+        expected.append(p_convex_polygon(m[None], c[None], hull)[0])
+        v = np.roll(hull, int(rng.integers(hull.shape[0])), axis=0)
+        if i % 3 == 1:
+            v = v[::-1]  # clockwise
+        pad = np.repeat(v[-1:], width - v.shape[0], axis=0)
+        means.append(m)
+        covs.append(c)
+        polys.append(np.concatenate([v, pad]))
+    got = p_convex_polygons(np.array(means), np.array(covs), np.array(polys))
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-15)
+    assert np.ptp(got) > 0.5  # not all 0 or 1
+
+
+def test_polygon_per_row_rejects_a_bad_row_by_index():
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    bow = np.array([[0.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]])  # self-crossing
+    mean, cov = np.zeros((2, 2)), np.broadcast_to(np.eye(2), (2, 2, 2))
+    with pytest.raises(InvalidInputError) as err:
+        p_convex_polygons(mean, cov, np.array([square, bow]))
+    assert err.value.loc == ("vertices", 1)
+    with pytest.raises(InvalidInputError):
+        p_convex_polygons(mean, cov, square)  # one polygon for all: wrong shape
+    with pytest.raises(InvalidInputError):
+        p_convex_polygons(mean, cov, np.array([square, np.full((4, 2), 0.5)]))  # no area
+
+
+@pytest.mark.parametrize("radius", [5e-324, 1e-300, 1e-20, 1e-15, 1e-12])
+def test_a_radius_below_the_rounding_of_the_polygon_still_brackets_it(radius):
+    """A disc far smaller than the polygon's ulps: the sums would round onto each other;
+    the upper region is the polygon pushed out, never below the polygon's own mass."""
+    rng = np.random.default_rng(3)
+    mean = rng.normal(0, 0.5, (40, 2))
+    a = rng.normal(size=(40, 2, 2)) * 0.3
+    cov = a @ a.transpose(0, 2, 1) + 1e-4 * np.eye(2)
+    plain = p_convex_polygon(mean, cov, SQUARE)
+    lower, upper = p_rounded_polygon_bounds(mean, cov, SQUARE, radius)
+    # Q + disc contains Q: the upper bound is at least Q's mass, the lower at most the
+    # upper, both within the disc's width of Q's mass.
+    assert np.all(upper >= plain) and np.all(lower <= upper)
+    np.testing.assert_allclose(upper, plain, rtol=1e-10, atol=1e-11)
+    np.testing.assert_allclose(lower, plain, rtol=1e-10, atol=1e-11)

@@ -149,7 +149,7 @@ def test_non_turning_robot_region_integrals_match_monte_carlo(robot_shape, obsta
 
 
 def test_trajectory_bounds_bracket_monte_carlo_with_grids_and_label_linearization():
-    """The union bound includes grid estimates raised by their error allowance, so it
+    """The trajectory upper bound takes each grid by its true per-state upper bound, so it
     stays a bound; for a nonlinear model every method says the belief is linearized."""
     from occrisk_service.engine.grid import OccupancyGrid
 
@@ -183,7 +183,11 @@ def test_trajectory_bounds_bracket_monte_carlo_with_grids_and_label_linearizatio
     methods = [report.obstacles[0].p_collision.analytic_method]
     methods += [report.grids[0].p_collision.analytic_method, t.upper_bound_method]
     assert all("linearized" in m for m in methods)
-    assert "allowance" in t.upper_bound_method
+    grid_p = report.grids[0].p_collision
+    assert grid_p.analytic_upper_bound is not None and grid_p.analytic_lower_bound is not None
+    assert np.all(grid_p.analytic_lower_bound <= grid_p.analytic)
+    assert np.all(grid_p.analytic <= grid_p.analytic_upper_bound)
+    assert t.upper_bound >= float(np.max(grid_p.analytic_upper_bound))
 
 
 def _sampled_world() -> risk.World:

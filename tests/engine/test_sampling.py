@@ -67,3 +67,39 @@ def test_same_seed_same_samples_and_singular_initial_covariance():
     np.testing.assert_array_equal(a[:, 0, 0], 0.0)
     np.testing.assert_array_equal(a[:, 0, 2], 0.0)
     assert np.std(a[:, 0, 1]) > 0.2
+
+
+def test_component_major_steps_give_the_same_trajectories_bit_for_bit(monkeypatch):
+    """simulate_many's component-major loop (models with step_rows) against its row-major
+    loop (model.step), with every kind of noise, several candidates and one generator
+    (so the draws must also be made in the same order)."""
+    from occrisk_service.engine.motion import Bicycle, MotionModel
+    from occrisk_service.engine.sampling import GeneratorDraws, simulate_many
+
+    rng = np.random.default_rng(8)
+    controls = np.stack(
+        [np.column_stack([np.full(12, 1.0 + c), rng.normal(0, 0.3, 12)]) for c in range(3)]
+    )
+    for model, p in ((Unicycle(dt=0.1), 2), (Bicycle(dt=0.1, wheelbase=2.0), 1)):
+        for noisy in (True, False):
+            unc = uncertainty(
+                3,
+                2,
+                mean0=np.array([0.5, -0.2, 0.1]),
+                cov0=np.diag([0.01, 0.02, 0.003]),
+                process_noise=np.diag([1e-4, 2e-4, 3e-4]) * noisy,
+                control_noise=np.array([[0.01, 0.002], [0.002, 0.001]]) * noisy,
+                parameter_mean=model.nominal_parameters,
+                parameter_cov=np.eye(p) * 0.01,
+            )
+            fast = simulate_many(
+                model, unc, controls, GeneratorDraws(250, np.random.default_rng(9))
+            )
+            with monkeypatch.context() as patch:
+                patch.setattr(MotionModel, "has_step_rows", property(lambda self: False))
+                slow = simulate_many(
+                    model, unc, controls, GeneratorDraws(250, np.random.default_rng(9))
+                )
+            assert np.array_equal(fast[0], slow[0]) and np.array_equal(fast[1], slow[1])
+            assert fast[0].shape == (3, 250, 13, 3) and np.all(np.isfinite(fast[0]))
+            assert np.std(fast[0][:, :, -1, 0]) > 0.01

@@ -105,10 +105,19 @@ class Observe:
 
 
 def _route(scope: Scope) -> str:
-    """The route template (``/v1/risk``), not the raw path: bounded label values."""
-    route = scope.get("route")
-    path = getattr(route, "path", None)
-    return str(path) if path else "unmatched"
+    """The route template (``/v1/risk``), not the raw path: bounded label values. A
+    request answered before routing (shed by admission control, refused by the body
+    limit) is labelled by its path when that is one of the API's (the OpenAPI schema's,
+    cached by FastAPI), else ``unmatched``."""
+    path = getattr(scope.get("route"), "path", None)
+    if path:
+        return str(path)
+    # Not routed: a path of the API without parameters is its own template.
+    openapi = getattr(scope.get("app"), "openapi", None)
+    raw = scope.get("path")
+    if callable(openapi) and raw in openapi().get("paths", {}):
+        return str(raw)
+    return "unmatched"
 
 
 def _reason(body: bytes) -> str:

@@ -34,6 +34,16 @@ Terms, for T controls, N Monte Carlo samples, n state components:
 - ``response_numbers``: numbers in the response (serialisation and its memory);
 - ``belief_states``: T+1 per candidate, the per-state work whatever the request holds
   (propagation, per-state series, per-step Monte Carlo overheads);
+- ``conditional_states``: the ``conditional_qmc`` estimator, N (T+1) (min(T+1, 101) / 2
+  + 2 k) for k objects: each state's own simulation of the path up to it (capped at
+  100 steps; beyond, the paths' states) and an exact integral per object and
+  sample-state (measured 0.8 s for N = 4096, T = 20, one obstacle; 6.4 s for N = 256,
+  T = 500);
+- ``importance`` runs the plain sampling's work twice over (its draws and weights):
+  the sample terms above count each plain run once and each importance run twice;
+- the pairwise (Hunter) trajectory bound adds :data:`PAIR_UNITS` analytic units per
+  pair of consecutive states and static obstacle (12 polygon integrals of ~25 edges:
+  measured 1-2.6 ms a pair);
 - ``filter_states``: closed loop only (robot.feedback), N (T+1) (2 + k + k^2 / 12)
   with k the measurement components of all sensors (2 per landmark): each sampled
   trajectory runs its own EKF (a k x k solve per sample and update). Measured on the
@@ -43,7 +53,7 @@ Terms, for T controls, N Monte Carlo samples, n state components:
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 from . import grid as grid_mod
@@ -62,6 +72,7 @@ SECONDS_PER_UNIT: dict[str, float] = {
     "response_numbers": 500e-9,  # measured 344-461 ns (validation and JSON)
     "belief_states": 75e-6,  # per state and candidate: propagation, series, bookkeeping
     "filter_states": 0.5e-6,  # measured 0.44-0.5 us (0-8 landmarks, see the docstring)
+    "conditional_states": 1e-6,  # fitted to the two measurements in the docstring
 }
 UNITS: dict[str, str] = {
     "sample_states": "sampled state numbers",
@@ -72,6 +83,7 @@ UNITS: dict[str, str] = {
     "response_numbers": "numbers in the response",
     "belief_states": "states of the candidates",
     "filter_states": "closed-loop filter units (per sample-state)",
+    "conditional_states": "conditional-estimator units (per sample-state)",
 }
 #: Disc sides of the polygons that bracket a rounded corner (region.p_rounded_polygon_bounds).
 _ROUNDED_SIDES = 64
@@ -90,6 +102,10 @@ CELL_EDGE_WEIGHT = 0.25
 #: Assumed upper bound on the fraction of sampled poses at which the convex hulls of the
 #: robot and a non-convex obstacle (or of a non-convex robot and an obstacle) meet.
 HULL_OVERLAP_FRACTION = 0.25
+#: Analytic units of one pair of consecutive states of Hunter's bound (per obstacle).
+PAIR_UNITS = 300
+#: Steps up to which the conditional estimator simulates each state on its own path.
+CONDITIONAL_STEPS = 100
 
 
 def vertex_count(shape: Shape) -> int:
@@ -165,6 +181,8 @@ def work_estimate(
     returned_samples: int = 0,
     filter_size: int | None = None,
     moving_obstacles: int = 0,
+    estimators: Sequence[str] = ("plain",),
+    pair_bounds: bool = False,
 ) -> WorkEstimate:
     """The work of one candidate trajectory.
 
@@ -187,6 +205,10 @@ def work_estimate(
         every range-bearing sensor); None for an open-loop robot.
     moving_obstacles : int
         How many of ``obstacles`` move (have a motion model).
+    estimators : sequence of str
+        The Monte Carlo estimators run (``MonteCarloOptions.estimators``).
+    pair_bounds : bool
+        Whether Hunter's pairwise trajectory bound is computed.
 
     Returns
     -------
@@ -194,6 +216,9 @@ def work_estimate(
         The terms listed in the module docstring, in their units.
     """
     states = steps + 1
+    # Plain sampling's work per sampled run; importance sampling costs two runs.
+    runs = ("plain" in estimators) + 2 * ("importance" in estimators)
+    conditional = samples if "conditional_qmc" in estimators else 0
     obstacle_shapes = list(obstacles)
     grid_list = list(grids)
     tests = [_pair_tests(robot_shape, o) for o in obstacle_shapes]
@@ -207,19 +232,27 @@ def work_estimate(
     response = states * (state_dim + state_dim**2) * (2 if samples else 1)
     response += states * (6 * len(obstacle_shapes) + 8 * objects)
     response += returned_samples * states * (state_dim + 1)
+    # Each estimator besides plain: value and interval per object and state.
+    response += 3 * states * objects * sum(e != "plain" for e in estimators)
     if filter_size is not None:  # estimator covariance and spectral radius
         response += states * (state_dim**2 + 1)
+    static = len(obstacle_shapes) - moving_obstacles
+    sampled = float(samples) * runs
     return WorkEstimate(
         {
-            "sample_states": float(samples) * states * state_dim,
-            "collision_tests": float(samples) * states * (pairs + MOVING_UNITS * moving_obstacles),
-            "fcl_queries": float(samples) * states * fcl,
+            "sample_states": sampled * states * state_dim,
+            "collision_tests": sampled * states * (pairs + MOVING_UNITS * moving_obstacles),
+            "fcl_queries": sampled * states * fcl,
             "analytic_evaluations": float(states)
-            * sum(_region_edges(robot_shape, o) for o in obstacle_shapes),
+            * sum(_region_edges(robot_shape, o) for o in obstacle_shapes)
+            + (float(steps) * static * PAIR_UNITS if pair_bounds else 0.0),
             "grid_cell_tests": float(cells)
             * states
-            * (grid_mod.GAUSSIAN_DEFAULT_POINTS + samples)
+            * (grid_mod.GAUSSIAN_DEFAULT_POINTS + sampled)
             * per_cell,
+            "conditional_states": float(conditional)
+            * states
+            * (min(states, CONDITIONAL_STEPS + 1) / 2 + 2 * objects),
             "response_numbers": float(response),
             "belief_states": float(states),
             "filter_states": 0.0

@@ -39,12 +39,14 @@ inside the chord) or in ``psi`` with ``y = R cos(psi)`` (near an end of the chor
 where ``c(y)`` has a square-root singularity that the substitution removes). The
 31-point Kronrod rule embeds the 15-point Gauss rule; their difference is the
 error of the Gauss rule, far above that of the Kronrod rule (exact to degree 47
-against 29). Entries where the two differ by more than 1e-7 are redone with 2, 4,
-then 8 panels a side; the few that still do not converge are redone with adaptive
-``scipy.integrate.quad``. Each step treats all entries at once with array
-operations (a loop runs over a few fixed steps, or over blocks of entries, never
-one entry at a time, except for that last resort), entries never interact, and
-everything is done in log space, so far tails come back as themselves, not as 0.
+against 29). Where the two differ by more than 1e-7, the side(s) of the mode whose
+own difference exceeds half that get 2 panels (the other side keeps its estimate);
+entries still not converged are redone with 4, then 8 panels a side; the few that
+still do not converge are redone with adaptive ``scipy.integrate.quad``. Each step
+treats all entries at once with array operations (a loop runs over a few fixed
+steps, or over blocks of entries, never one entry at a time, except for that last
+resort), entries never interact, and everything is done in log space, so far tails
+come back as themselves, not as 0.
 
 A disc small next to ``Sigma`` (``R^2 tr(Sigma^-1) <= 2e-6``, i.e. ``R`` below ~1e-3
 of the smaller standard deviation) is not integrated: there the offsets from
@@ -125,6 +127,7 @@ _NEWTON_ITERS = 80
 _CLIP_STEPS = 1  # evaluations per clip point (each a tangent step from the last)
 _END_SNAP = 0.01  # clip points this close to an end (in interval lengths) snap to it
 _PANELS = (1, 2, 4, 8)  # Gauss-Kronrod panels each side of the mode, until converged
+# (2: only on a side that carries the excess error, see _refine_sides)
 _BLOCK_NODES = 16384  # quadrature nodes evaluated at once (temporaries stay in cache)
 # Accept the Kronrod estimate when it is within this of the embedded Gauss one. For an
 # analytic integrand the Gauss error goes as rho^-30 and the Kronrod one as rho^-48.
@@ -179,15 +182,17 @@ def _kronrod() -> tuple[FloatArray, FloatArray]:
 
 
 _GK_X, _GK_W = _kronrod()
-# Gauss-Legendre rules with nodes on [0, 1] for a narrow chord's mass, with the reach
-# of w (|a| + w + 1) up to which each is exact to rounding (see _log_chord_mass).
-_FLAT_RULES = tuple(
-    (0.5 * (x + 1.0), w) for x, w in (np.polynomial.legendre.leggauss(n) for n in (4, 6, 8))
-)
-_FLAT_REACH = np.array([0.1, 0.5])
+# The 8-point Gauss-Legendre rule with nodes on [0, 1], for a narrow chord's mass
+# (see _log_chord_mass).
+_GL8_X, _GL8_W = np.polynomial.legendre.leggauss(8)
+_FLAT_RULE = (0.5 * (_GL8_X + 1.0), _GL8_W)
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
 _EXP_FLOOR = -690.0  # see _exp_floored
+# Chord masses Phi(a) - Phi(-b) with a >= -20 sqrt(2) (Phi(a) > 1e-176) come from erfc
+# directly (see _log_chord_mass); its argument is capped at 26 (erfc(26) ~ 6e-296).
+_ERFC_REACH = 20.0 * math.sqrt(2.0)
+_ERFC_CAP = 26.0
 _EPS = float(np.finfo(float).eps)
 
 
@@ -312,29 +317,22 @@ def _exp_floored(x: FloatArray) -> FloatArray:
     return np.exp(x, out=x)
 
 
-def _flat_integral(a: FloatArray, w: FloatArray, t: FloatArray, weights: FloatArray) -> FloatArray:
-    """``int_0^w exp(-v a - v^2 / 2) dv`` by Gauss-Legendre (nodes ``t`` on [0, 1])."""
-    v = t[:, None] * w  # (nodes, n): numpy is fast along the long axis
-    e = 0.5 * v
-    e += a
-    e *= v
-    np.negative(e, out=e)
-    np.exp(e, out=e)
-    integral = _weighted_sum(weights, e)
-    integral *= 0.5 * w
-    return integral
+def _flat_integral(a: FloatArray, w: FloatArray) -> FloatArray:
+    """``int_0^w exp(-v a - v^2 / 2) dv`` by 8-point Gauss-Legendre, shapes (n,).
 
-
-def _weighted_sum(weights: FloatArray, values: FloatArray) -> FloatArray:
-    """``sum_k weights[k] * values[k]`` over the first axis, term by term in order.
-
-    Elementwise passes, not a BLAS product: a BLAS kernel's rounding depends on where
-    an entry falls in its blocks, so an entry's value would depend on the other
-    entries of the call, and a batch would not reproduce its candidates bit for bit.
+    Node by node into one accumulator (no (8, n) temporaries), in a fixed order.
     """
-    total = values[0] * weights[0]
-    for w, v in zip(weights[1:], values[1:], strict=True):
-        total += v * w
+    total = np.zeros_like(a)
+    v, e = np.empty_like(a), np.empty_like(a)
+    for t, weight in zip(*_FLAT_RULE, strict=True):
+        np.multiply(w, t, out=v)
+        np.multiply(v, -0.5, out=e)
+        e -= a
+        e *= v  # -v (a + v / 2)
+        np.exp(e, out=e)
+        e *= weight
+        total += e
+    total *= 0.5 * w
     return total
 
 
@@ -346,7 +344,7 @@ def _log_chord_mass(alpha: FloatArray, beta: FloatArray, width: FloatArray) -> F
     below, it runs with floating-point warnings off (:func:`log_p_disc` sets that).
 
     What matters is the absolute error of the logarithm (it is the relative error of
-    the integrand): each of the three cases below keeps it to a few ulps of
+    the integrand): each of the four cases below keeps it to a few ulps of
     ``max(1, |log|)`` (checked against mpmath).
     """
     shape = alpha.shape
@@ -365,20 +363,30 @@ def _log_chord_mass(alpha: FloatArray, beta: FloatArray, width: FloatArray) -> F
     if idx.size:
         # Phi(a) - Phi(a - w) = phi(a) * int_0^w exp(-v |a| - v^2 / 2) dv. With
         # w |a| + w^2 / 2 <= 0.5 the integrand is positive and nearly flat and 8-point
-        # Gauss-Legendre is exact to rounding, where a difference would cancel; so are
-        # 4 points where w (|a| + w + 1) <= 0.1, as for most such entries, and 6 up
-        # to 0.5 (checked against mpmath).
+        # Gauss-Legendre is exact to rounding, where a difference would cancel
+        # (checked against mpmath). One rule for every entry: choosing fewer points
+        # where they suffice cost more in gathering the groups than it saved.
         a, w = -alpha[idx], width[idx]
-        # The rule is chosen per entry (never by how many entries there are), so an
-        # entry's value does not depend on the others.
-        rule = np.searchsorted(_FLAT_REACH, w * (a + w + 1.0))
-        integral = np.empty_like(a)
-        for j, (t, weights) in enumerate(_FLAT_RULES):
-            sel = np.flatnonzero(rule == j)
-            if sel.size:
-                integral[sel] = _flat_integral(a[sel], w[sel], t, weights)
-        out[idx] = -0.5 * a * a - _LOG_SQRT_2PI + np.log(integral)
-    idx = np.flatnonzero(~inner & ~narrow)
+        res = np.log(_flat_integral(a, w))
+        res -= 0.5 * a * a + _LOG_SQRT_2PI
+        out[idx] = res
+    outer = ~inner & ~narrow
+    near = outer & (alpha >= -_ERFC_REACH)
+    idx = np.flatnonzero(near)
+    if idx.size:
+        # Both limits <= 0, the chord wider, not far in the tail: Phi(-b) / Phi(a) <
+        # exp(-1/2), so the difference of the complementary error functions loses at
+        # most 2 bits, and each is as accurate as the scaled ones below there (both
+        # ~x^2 ulps at x; checked against mpmath), at half their cost. The upper
+        # argument is capped where erfc stays normal (its value then is below 1e-120
+        # of the other's: no effect, and no slow subnormals).
+        ea = special.erfc(alpha[idx] * -_INV_SQRT2)
+        eb = beta[idx] * _INV_SQRT2
+        np.minimum(eb, _ERFC_CAP, out=eb)
+        ea -= special.erfc(eb, out=eb)
+        ea *= 0.5
+        out[idx] = np.log(ea, out=ea)
+    idx = np.flatnonzero(outer & ~near)
     if idx.size:
         # Both limits <= 0, the chord wider: log Phi(a) + log(1 - ratio) with
         # ratio = Phi(-b) / Phi(a) = (erfcx(b / sqrt 2) / erfcx(-a / sqrt 2))
@@ -429,7 +437,8 @@ class _Frame:
     d_lo: FloatArray  # -(R + m_y): bottom end of the chord
     d_hi: FloatArray  # R - m_y: top end of the chord
 
-    def take(self, idx: IntArray) -> _Frame:
+    def take(self, idx: IntArray | slice) -> _Frame:
+        """The entries ``idx`` (a slice gives views, not copies)."""
         return _Frame(*(getattr(self, name)[idx] for name in _FRAME_FIELDS))
 
 
@@ -548,6 +557,15 @@ def _nodes(
     k = int(np.count_nonzero(interior))
     if not interior[:k].all():
         raise AssertionError("p_disc: interior entries must come first (internal error)")
+    if k == 0:  # psi only (the common case): the same operations, without the halves
+        half = np.multiply(v, 0.5)
+        np.sin(half, out=half)
+        d = np.multiply(half, 2.0 * f.radius)
+        d *= half
+        np.subtract(f.d_hi, d, out=d)  # R - y = 2 R sin^2(psi/2)
+        jac = np.sin(v)
+        jac *= f.radius  # |dy/dpsi|, also the chord (a copy: _chord_limits overwrites it)
+        return d, jac.copy(), jac
     d, chord = np.empty_like(v), np.empty_like(v)
     d[:, :k] = inner = v[:, :k]
     chord[:, :k] = np.sqrt(np.maximum((f.d_hi[:k] - inner) * (inner - f.d_lo[:k]), 0.0))
@@ -825,16 +843,25 @@ def _integrate(f: _Frame) -> FloatArray:
     integral = np.full(m, np.nan)
     integral[dead] = 0.0
     todo = np.flatnonzero(~dead)
-    for panels in _PANELS:
+    if todo.size:
+        sub = f if todo.size == m else f.take(todo)
+        est, err = _gk(sub, interior[todo], l_max[todo], lo_v[todo], mid_v[todo], hi_v[todo], 1)
+        todo, est, err = _accept(integral, todo, est, err, tol)
+        if todo.size:
+            # Only the side(s) of the mode that carry the excess get 2 panels; the other
+            # keeps its estimate. (If each side's error is within half the tolerance,
+            # so is their sum.)
+            todo, est, err = _refine_sides(
+                integral, todo, est, err, tol, f, interior, l_max, lo_v, mid_v, hi_v
+            )
+    for panels in _PANELS[2:]:
         if todo.size == 0:
             break
         sub = f if todo.size == m else f.take(todo)
         est, err = _gk(
             sub, interior[todo], l_max[todo], lo_v[todo], mid_v[todo], hi_v[todo], panels
         )
-        done = err <= tol[todo] * est
-        integral[todo[done]] = est[done]
-        todo = todo[~done]
+        todo = _accept(integral, todo, est, err, tol)[0]
     for j in todo:  # rare: adaptive quadrature, one entry at a time
         integral[j] = _quad_one(
             f.take(np.array([j])),
@@ -850,6 +877,49 @@ def _integrate(f: _Frame) -> FloatArray:
     if np.isnan(result).any():
         raise FloatingPointError("p_disc: quadrature produced NaN (internal error)")
     return result
+
+
+def _accept(
+    integral: FloatArray, todo: IntArray, est: FloatArray, err: FloatArray, tol: FloatArray
+) -> tuple[IntArray, FloatArray, FloatArray]:
+    """Store the entries ``todo`` whose summed error (both sides, (2, M) each) is within
+    ``tol`` of their estimate; the rest, with their per-side estimates and errors."""
+    total = est[0] + est[1]
+    done = err[0] + err[1] <= tol[todo] * total
+    integral[todo[done]] = total[done]
+    return todo[~done], est[:, ~done], err[:, ~done]
+
+
+def _refine_sides(
+    integral: FloatArray,
+    todo: IntArray,
+    est: FloatArray,
+    err: FloatArray,
+    tol: FloatArray,
+    f: _Frame,
+    interior: BoolArray,
+    l_max: FloatArray,
+    lo: FloatArray,
+    mid: FloatArray,
+    hi: FloatArray,
+) -> tuple[IntArray, FloatArray, FloatArray]:
+    """Redo with 2 panels each side (lo, mid) or (mid, hi) of the entries ``todo`` whose
+    error exceeds half the tolerance; store those that then converge (see _accept)."""
+    half = 0.5 * tol[todo] * (est[0] + est[1])
+    bad = err > half  # (2, M): NaN stays good here, and fails in _accept
+    side, col = np.nonzero(bad)
+    # A side as a segment (a, centre, b) of 1 panel each side of its centre, entries in
+    # ascending order (interior ones first, as _nodes needs).
+    seg = np.argsort(col, kind="stable")
+    side, col = side[seg], col[seg]
+    rows = todo[col]
+    a = np.where(side == 0, lo[rows], mid[rows])
+    b = np.where(side == 0, mid[rows], hi[rows])
+    new_est, new_err = _gk(f.take(rows), interior[rows], l_max[rows], a, a + 0.5 * (b - a), b, 1)
+    est, err = est.copy(), err.copy()
+    est[side, col] = new_est[0] + new_est[1]
+    err[side, col] = new_err[0] + new_err[1]
+    return _accept(integral, todo, est, err, tol)
 
 
 def _nearest_on_circle(f: _Frame) -> FloatArray:
@@ -939,32 +1009,54 @@ def _gk(
     hi: FloatArray,
     panels: int,
 ) -> tuple[FloatArray, FloatArray]:
-    """Kronrod estimate of the integral of exp(log h - l_max), and |Kronrod - Gauss|.
+    """Kronrod estimates of the integral of exp(log h - l_max), and |Kronrod - Gauss|,
+    each (2, M): over (lo, mid) and over (mid, hi).
 
     ``panels`` equal panels each side of ``mid``; the error is summed over panels.
     Rows go in blocks of about _BLOCK_NODES nodes: the temporaries then stay in cache,
     which more than halves the time per node against one pass over every row.
     """
     m = lo.shape[0]
-    est, err = np.empty(m), np.empty(m)
+    est, err = np.empty((2, m)), np.empty((2, m))
     step = max(1, _BLOCK_NODES // (2 * panels * _GK_X.size))
     frac = (np.arange(panels + 1) / panels)[:, None]
     for start in range(0, m, step):
         rows = slice(start, start + step)
-        sub = f if step >= m else f.take(np.arange(start, min(start + step, m)))
+        sub = f if step >= m else f.take(rows)
         a, c, b = lo[rows], mid[rows], hi[rows]
         edges = np.concatenate([a + (c - a) * frac, (c + (b - c) * frac)[1:]])  # (2p + 1, M)
         scale = 0.5 * (edges[1:] - edges[:-1])  # (2p, M)
         centre = 0.5 * (edges[1:] + edges[:-1])
         v = centre[:, None] + scale[:, None] * _GK_X[:, None]  # (2p, K, M)
         d, chord, jac = _nodes(sub, interior[rows], v.reshape(-1, v.shape[-1]))
-        vals = _exp_floored(_log_integrand(d, sub, chord) - l_max[rows])
+        vals = _log_integrand(d, sub, chord)
+        vals -= l_max[rows]
+        _exp_floored(vals)
         vals[:, vals.shape[1] - jac.shape[1] :] *= jac
         vals = vals.reshape(v.shape)
-        sums = _weighted_sum(_GK_W[:, :, None, None], vals.transpose(1, 0, 2))  # (2, 2p, M)
+        sums = _kronrod_sums(vals.transpose(1, 0, 2))  # (2, 2p, M)
         sums = np.where(scale != 0.0, sums * scale, 0.0)  # empty: 0, not NaN
-        est[rows], err[rows] = _in_order_sum(sums[0]), _in_order_sum(np.abs(sums[1]))
+        for j, part in enumerate((slice(0, panels), slice(panels, 2 * panels))):
+            est[j, rows] = _in_order_sum(sums[0, part])
+            err[j, rows] = _in_order_sum(np.abs(sums[1, part]))
     return est, err
+
+
+def _kronrod_sums(values: FloatArray) -> FloatArray:
+    """(2, ...): ``sum_k _GK_W[k, j] * values[k]`` for j = 0, 1 (Kronrod, Kronrod - Gauss),
+    term by term in order: all products in one call, then one in-place addition per
+    node (a GK block's products, (31, 2, ...), stay in cache; fewer numpy calls than a
+    product and a sum per node, which was ~2x slower at every block size).
+
+    Elementwise passes, not a BLAS product: a BLAS kernel's rounding depends on where
+    an entry falls in its blocks, so an entry's value would depend on the other
+    entries of the call, and a batch would not reproduce its candidates bit for bit.
+    """
+    terms = values[:, None] * _GK_W.reshape(_GK_W.shape + (1,) * (values.ndim - 1))
+    total = terms[0].copy()
+    for term in terms[1:]:
+        total += term
+    return total
 
 
 def _in_order_sum(values: FloatArray) -> FloatArray:

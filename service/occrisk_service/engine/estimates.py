@@ -18,8 +18,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from .errors import InvalidInputError
+from .motion import MotionModel
 from .propagation import Uncertainty
 from .streams import CONTROL_NOISE, INITIAL_STATE, PARAMETERS, PROCESS_NOISE
 
@@ -62,6 +64,27 @@ class EstimatorResult:
     obstacles: list[Estimate]
     grids: list[Estimate]
     trajectory: Estimate
+
+
+def estimator_inputs(
+    model: MotionModel, controls: ArrayLike, samples: object, least: int
+) -> FloatArray:
+    """An estimator's controls (T, m) as floats, after checking them and ``samples``
+    (an integer >= ``least``).
+
+    Raises
+    ------
+    InvalidInputError
+        ``("controls",)`` or ``("samples",)``.
+    """
+    u_all = np.asarray(controls, dtype=float)
+    if u_all.ndim != 2 or u_all.shape[1] != model.n_control:
+        raise InvalidInputError(
+            f"controls must have shape (T, {model.n_control}), got {u_all.shape}", ("controls",)
+        )
+    if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < least:
+        raise InvalidInputError(f"samples must be an integer >= {least}", ("samples",))
+    return u_all
 
 
 @dataclass(frozen=True)

@@ -541,6 +541,9 @@ class ClosedLoopBelief:
         Measurement components used at each state.
     exact : bool
         True when the model and every measurement are linear.
+    lag_cov : array (T, n, n) or None
+        Cov(x_{t+1}, x_t) of the true state: the state block of F_t joint_t (the noises
+        of step t are independent of the joint state at t), exact for a linear loop.
     """
 
     nominal: FloatArray
@@ -554,10 +557,17 @@ class ClosedLoopBelief:
     measured: BoolArray
     exact: bool
     warnings: list[tuple[str, str]] = field(default_factory=list)
+    lag_cov: FloatArray | None = None
 
     def belief(self) -> Belief:
         """The true-state belief N(x_bar_t, cov_t) for the collision methods."""
-        return Belief(self.nominal, self.cov, self.parameter_cross_cov, exact=self.exact)
+        return Belief(
+            self.nominal,
+            self.cov,
+            self.parameter_cross_cov,
+            exact=self.exact,
+            lag_cov=self.lag_cov,
+        )
 
 
 def closed_loop_belief(
@@ -604,6 +614,7 @@ def closed_loop_belief(
     filt = np.empty((steps + 1, n + p, n + p))
     filt[0] = _initial_filter_cov(uncertainty, 1)[0]
     radius = np.empty(steps)
+    lags = np.empty((steps, n, n))
     eye = np.eye(n)
     for t in range(steps):
         x_bar, u_bar = nominal[t : t + 1], controls[t : t + 1]
@@ -634,7 +645,10 @@ def closed_loop_belief(
         g[n : 2 * n] = kh
         gk = np.zeros((d, k0.shape[1]))
         gk[n : 2 * n] = k0
-        nxt = f @ joint[t] @ f.T + g @ noise_w[t] @ g.T + gk @ r @ gk.T
+        # Cov(z_{t+1}, z_t) = F joint_t: the noises of step t are independent of z_t.
+        lag = f @ joint[t]
+        lags[t] = lag[:n, :n]
+        nxt = lag @ f.T + g @ noise_w[t] @ g.T + gk @ r @ gk.T
         joint[t + 1] = 0.5 * (nxt + nxt.T)
     warnings: list[tuple[str, str]] = []
     unstable = np.flatnonzero(radius > 1 + STABILITY_TOLERANCE)
@@ -667,6 +681,7 @@ def closed_loop_belief(
         measured=schedule,
         exact=model.linear and all(isinstance(m, LinearMeasurement) for m in measurements),
         warnings=warnings,
+        lag_cov=lags,
     )
 
 

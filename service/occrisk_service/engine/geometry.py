@@ -34,7 +34,8 @@ than the arithmetic they saved).
 
 Memory, for M = N (T+1) poses: a polygon robot caches 2 floats per pose (cos and sin
 of its heading); each obstacle adds a few (M,) arrays and blocks of at most 8192
-floats per array, never an (M, K_r, K_o) array.
+floats per array, never an (M, K_r, K_o) array. Two circles need only the (M,) result
+and two blocks of about 32768 floats, reading the positions in place.
 """
 
 from __future__ import annotations
@@ -57,6 +58,9 @@ BoolArray = NDArray[np.bool_]
 _PAD = 1e-12
 # Pairs per block of the exact tests: temporaries of (K, _BLOCK) floats stay in cache.
 _BLOCK = 8192
+# Poses per block of the circle-circle test: its two (rows, N) float temporaries stay in
+# the per-core cache (256 kB each).
+_ROW_BLOCK = 32768
 #: Most vertex-pair units, sum over the part pairs tested of (1 + k_a)(1 + k_b) (k the
 #: vertex count, 0 for a circle), spent per pose on convex-part tests: at the measured
 #: 5-6 ns per unit and pose (parts rotated on the fly), ~14 us, about the time of one
@@ -251,6 +255,8 @@ def sampled_collisions_counted(
         If ``centres`` does not have shape (N, 2) or (N, T+1, 2), or is not finite.
     """
     c = _check(robot, obstacle_shape, centres)
+    if isinstance(robot.shape, Circle) and isinstance(obstacle_shape, Circle):
+        return SampledCollisions(_circles_meet(robot.poses, c, robot.shape, obstacle_shape), 0)
     x, y = robot._planar
     # The robot's origin relative to the obstacle centre: the obstacle frame up to its
     # (absent) rotation, and small numbers however far from the world origin.
@@ -291,6 +297,37 @@ def sampled_collisions_counted(
         rs, robot.poses.reshape(-1, 3)[todo], os, obstacle_poses
     )
     return SampledCollisions(hits, int(todo.size))
+
+
+def _circles_meet(poses: FloatArray, c: FloatArray, robot: Circle, obstacle: Circle) -> BoolArray:
+    """(N, T+1): ``|p - c|^2 <= (r_robot + r_obstacle)^2`` at every pose, the circle-circle
+    test of :func:`_convex_hits` (the same operations, so the same bits), in blocks.
+
+    The positions are read where they lie (no copy): along the sample axis when it is
+    the inner one in memory (the layout :func:`sampling.simulate_many` produces), else
+    along the step axis; blocks of about :data:`_ROW_BLOCK` pairs keep the two
+    temporaries cache-resident (the whole-array version was memory bound, ~2.5x slower).
+    """
+    hits = np.empty(poses.shape[:2], dtype=bool)
+    xs, ys, out = poses[..., 0], poses[..., 1], hits
+    cx, cy = (c[:, 0, None], c[:, 1, None]) if c.ndim == 2 else (c[..., 0], c[..., 1])
+    if poses.strides[0] < poses.strides[1]:  # sample axis inner: go step by step
+        xs, ys, out, cx, cy = xs.T, ys.T, out.T, cx.T, cy.T
+    limit = (robot.radius + obstacle.radius) ** 2
+    rows = max(1, _ROW_BLOCK // max(1, xs.shape[1]))
+    buf_x, buf_y = np.empty((rows, xs.shape[1])), np.empty((rows, xs.shape[1]))
+    for start in range(0, xs.shape[0], rows):
+        block = slice(start, start + rows)
+        k = min(rows, xs.shape[0] - start)
+        rx, ry = buf_x[:k], buf_y[:k]
+        # The robot origin relative to the obstacle centre, as in sampled_collisions_counted.
+        np.subtract(xs[block], cx if cx.shape[0] == 1 else cx[block], out=rx)
+        np.subtract(ys[block], cy if cy.shape[0] == 1 else cy[block], out=ry)
+        rx *= rx
+        ry *= ry
+        rx += ry
+        np.less_equal(rx, limit, out=out[block])
+    return hits
 
 
 def _convex_hits(

@@ -105,6 +105,35 @@ class MotionModel:
         """
         raise NotImplementedError
 
+    def step_rows(
+        self, state: FloatArray, control: FloatArray, parameters: FloatArray, out: FloatArray
+    ) -> None:
+        """:meth:`step` in the component-major layout, written into ``out``.
+
+        The Monte Carlo keeps its states component-major (one contiguous row of samples
+        per state component), so a model that implements this steps them without
+        gathering columns into rows and back (:attr:`has_step_rows`). Each output
+        element is computed by the same floating-point operations, in the same order,
+        as by :meth:`step`: the results are identical bit for bit.
+
+        Parameters
+        ----------
+        state : ndarray, shape (n, ...)
+            ``state[i]`` is component i of every state (units of :attr:`state_names`).
+        control : ndarray, shape (m, ...)
+            Controls, broadcastable against ``state[0]``.
+        parameters : ndarray, shape (p, ...)
+            Parameters, broadcastable against ``state[0]``.
+        out : ndarray, shape (n, ...)
+            Receives the next states; must not overlap ``state``.
+        """
+        raise NotImplementedError
+
+    @property
+    def has_step_rows(self) -> bool:
+        """Whether the model implements :meth:`step_rows` (elementwise models only)."""
+        return type(self).step_rows is not MotionModel.step_rows
+
     def jacobians(
         self, state: FloatArray, control: FloatArray, parameters: FloatArray
     ) -> Jacobians:
@@ -166,6 +195,23 @@ class Unicycle(MotionModel):
             ]
         )
 
+    def step_rows(
+        self, state: FloatArray, control: FloatArray, parameters: FloatArray, out: FloatArray
+    ) -> None:
+        # The operations of step, in its order: x + ((s_v v) dt) cos(phi), ...
+        phi = state[2]
+        speed = parameters[0] * control[0]
+        speed *= self.dt
+        trig = np.cos(phi)
+        trig *= speed
+        np.add(state[0], trig, out=out[0])
+        np.sin(phi, out=trig)
+        trig *= speed
+        np.add(state[1], trig, out=out[1])
+        turn = np.multiply(parameters[1], control[1], out=speed)
+        turn *= self.dt
+        np.add(phi, turn, out=out[2])
+
     def jacobians(
         self, state: FloatArray, control: FloatArray, parameters: FloatArray
     ) -> Jacobians:
@@ -224,6 +270,25 @@ class Bicycle(MotionModel):
                 phi + v * np.tan(control[:, 1]) / parameters[:, 0] * dt,
             ]
         )
+
+    def step_rows(
+        self, state: FloatArray, control: FloatArray, parameters: FloatArray, out: FloatArray
+    ) -> None:
+        # The operations of step, in its order: x + (v cos(phi)) dt, ...
+        phi, v, dt = state[2], control[0], self.dt
+        trig = np.cos(phi)
+        trig *= v
+        trig *= dt
+        np.add(state[0], trig, out=out[0])
+        np.sin(phi, out=trig)
+        trig *= v
+        trig *= dt
+        np.add(state[1], trig, out=out[1])
+        # New arrays, not in place: the operands may broadcast to a larger shape.
+        turn = np.tan(control[1]) * v
+        turn = turn / parameters[0]
+        turn *= dt
+        np.add(phi, turn, out=out[2])
 
     def jacobians(
         self, state: FloatArray, control: FloatArray, parameters: FloatArray

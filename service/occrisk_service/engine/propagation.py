@@ -10,6 +10,14 @@ P = df/dtheta, and Q is the process noise. The parameter block stays constant
 (theta is epistemic: drawn once, not re-rolled per step), and the cross-covariance
 between state and parameters is carried along. For linear models this is exact
 (lesson, problem 1); otherwise it is the delta method (EKF prediction).
+
+The lag covariance of consecutive states follows from the same recursion: the noise
+of step t is independent of z_t, so Cov(z_{t+1}, z_t) = F Sigma_t, whose state block is
+
+    Cov(x_{t+1}, x_t) = A Sigma_xx,t + P Cov(theta, x_t)
+
+(exact for linear models, first order otherwise). Trajectory bounds that use pairs of
+consecutive states (:mod:`trajectory_bound`) need it.
 """
 
 from __future__ import annotations
@@ -64,12 +72,16 @@ class Belief:
         Cov(x_t, theta).
     exact : bool
         True when the propagation is exact (linear model).
+    lag_cov : array (T, n, n) or None
+        Cov(x_{t+1}, x_t) for t = 0..T-1 (state units squared), or None where it is not
+        known (then no bound may use pairs of states).
     """
 
     mean: FloatArray
     cov: FloatArray
     parameter_cross_cov: FloatArray
     exact: bool
+    lag_cov: FloatArray | None = None
 
     @property
     def position_mean(self) -> FloatArray:
@@ -80,6 +92,11 @@ class Belief:
     def position_cov(self) -> FloatArray:
         """Planar position covariance (T+1, 2, 2)."""
         return self.cov[:, :2, :2]
+
+    @property
+    def position_lag_cov(self) -> FloatArray | None:
+        """Cov(p_{t+1}, p_t) of the planar positions (T, 2, 2), or None."""
+        return None if self.lag_cov is None else self.lag_cov[:, :2, :2]
 
 
 def propagate(model: MotionModel, uncertainty: Uncertainty, controls: FloatArray) -> Belief:
@@ -100,7 +117,8 @@ def propagate(model: MotionModel, uncertainty: Uncertainty, controls: FloatArray
     -------
     Belief
         Mean (T+1, n), covariance (T+1, n, n) and state-parameter
-        cross-covariance (T+1, n, p) at steps 0..T; ``exact`` is ``model.linear``.
+        cross-covariance (T+1, n, p) at steps 0..T, lag covariance
+        Cov(x_{t+1}, x_t) (T, n, n); ``exact`` is ``model.linear``.
 
     Raises
     ------
@@ -140,6 +158,7 @@ def propagate_many(
     n, p = model.n_state, uncertainty.parameter_mean.shape[0]
     means = np.empty((count, steps + 1, n))
     covs = np.empty((count, steps + 1, n + p, n + p))
+    lags = np.empty((count, steps, n, n))
     means[:, 0] = uncertainty.mean0
     covs[:, 0] = 0.0
     covs[:, 0, :n, :n] = uncertainty.cov0
@@ -152,7 +171,10 @@ def propagate_many(
         f[:, :n, :n] = jac.state
         f[:, :n, n:] = jac.parameters
         v = jac.control
-        cov = f @ covs[:, t] @ f.transpose(0, 2, 1)
+        # Cov(z_{t+1}, z_t) = F Sigma_t: the step's noise is independent of z_t.
+        lag = f @ covs[:, t]
+        lags[:, t] = lag[:, :n, :n]
+        cov = lag @ f.transpose(0, 2, 1)
         cov[:, :n, :n] += (
             v @ uncertainty.control_noise @ v.transpose(0, 2, 1) + uncertainty.process_noise
         )
@@ -163,6 +185,12 @@ def propagate_many(
             for c in range(count):
                 means[c, t + 1] = model.step(x[c : c + 1], u[c : c + 1], theta[:1])[0]
     return [
-        Belief(means[c], covs[c, :, :n, :n].copy(), covs[c, :, :n, n:].copy(), exact=model.linear)
+        Belief(
+            means[c],
+            covs[c, :, :n, :n].copy(),
+            covs[c, :, :n, n:].copy(),
+            exact=model.linear,
+            lag_cov=lags[c],
+        )
         for c in range(count)
     ]

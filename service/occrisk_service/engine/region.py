@@ -79,6 +79,7 @@ IntArray = NDArray[np.intp]
 __all__ = [
     "minkowski_sum",
     "p_convex_polygon",
+    "p_convex_polygons",
     "p_rounded_polygon_bound",
     "p_rounded_polygon_bounds",
 ]
@@ -192,6 +193,74 @@ def p_convex_polygon(mean: ArrayLike, cov: ArrayLike, vertices: ArrayLike) -> Fl
     m, s = as_planar_gaussians(mean, cov)
     v = _as_polygon(vertices, "vertices")
     return _p_polygon(m, s, v)
+
+
+def p_convex_polygons(mean: ArrayLike, cov: ArrayLike, vertices: ArrayLike) -> FloatArray:
+    """Probability that each planar Gaussian falls inside its own convex polygon.
+
+    ``P_i = P(r_i in Q_i)`` for ``r_i ~ N(mean_i, cov_i)`` and the closed convex polygon
+    ``Q_i``, by the method of :func:`p_convex_polygon` (same accuracy), all rows at once.
+    Polygons with fewer vertices are padded by repeating a vertex.
+
+    Parameters
+    ----------
+    mean : array_like, shape (N, 2)
+        Means (m).
+    cov : array_like, shape (N, 2, 2)
+        Covariances (m^2), symmetric PSD, may be singular.
+    vertices : array_like, shape (N, K, 2)
+        ``Q_i`` (m): K >= 3 vertices, counter-clockwise; repeated (padding) and collinear
+        vertices are allowed; a clockwise row is reversed.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        ``int_{Q_i} N(r; mean_i, cov_i) dr`` in [0, 1]; equal to :func:`p_convex_polygon`
+        of row i alone up to rounding (to the bit when ``Q_i`` has the same vertices).
+
+    Raises
+    ------
+    InvalidInputError
+        If a shape is wrong, a value is not finite, a covariance is not PSD, or a row of
+        ``vertices`` is not a convex polygon of non-zero area (``loc`` ``("vertices", i)``).
+    """
+    m, s = as_planar_gaussians(mean, cov)
+    v = np.asarray(vertices, dtype=float)
+    if v.ndim != 3 or v.shape[0] != m.shape[0] or v.shape[2] != 2 or v.shape[1] < 3:
+        raise InvalidInputError(
+            f"vertices must have shape ({m.shape[0]}, K, 2) with K >= 3, got {v.shape}",
+            ("vertices",),
+        )
+    if not np.all(np.isfinite(v)):
+        raise InvalidInputError("vertices must be finite", ("vertices",))
+    v = np.ascontiguousarray(v)
+    if v.shape[0]:
+        lo, hi = v.min(axis=1, keepdims=True), v.max(axis=1, keepdims=True)
+        size = np.max(hi - lo, axis=2)[:, 0]
+        u = (v - 0.5 * (lo + hi)) / np.where(size > 0.0, size, 1.0)[:, None, None]
+        nxt = np.roll(u, -1, axis=1)
+        area2 = np.sum(u[..., 0] * nxt[..., 1] - u[..., 1] * nxt[..., 0], axis=1)
+        flip = area2 < 0.0
+        v[flip], u[flip] = v[flip, ::-1], u[flip, ::-1]
+        e = np.roll(u, -1, axis=1) - u
+        # Convex and counter-clockwise: every vertex on the left of (or on) every edge.
+        w = u[:, None, :, :] - u[:, :, None, :]  # w[i, j, l] = u_l - u_j
+        left = e[:, :, None, 0] * w[..., 1] - e[:, :, None, 1] * w[..., 0]
+        tol = _DENT_TOL + 64.0 * _EPS * np.max(np.abs(v), axis=(1, 2)) / np.where(
+            size > 0.0, size, 1.0
+        )
+        bad = (size == 0.0) | (np.abs(area2) <= 2.0 * _AREA_TOL)
+        bad |= np.any(
+            left < -(tol[:, None, None] * np.hypot(*np.moveaxis(e, 2, 0))[..., None]), axis=(1, 2)
+        )
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise InvalidInputError(
+                f"vertices[{i}] must form a convex polygon with non-zero area, listed in order "
+                "(counter-clockwise, or clockwise)",
+                ("vertices", i),
+            )
+    return _p_polygon_rows(m, s, v)
 
 
 def p_rounded_polygon_bounds(
@@ -325,12 +394,25 @@ def _rounded_inputs(
 def _rounded_side(
     m: FloatArray, s: FloatArray, v: FloatArray, r: float, n_seg: int, side: str
 ) -> FloatArray:
-    """The lower or upper bound for validated inputs with ``r > 0``."""
-    reach = float(np.max(np.abs(v))) + (float(np.max(np.abs(m))) if m.size else 0.0)
-    inner, outer = _disc_polygons(v, r, n_seg, reach)
-    if side == "upper":
-        return _p_polygon(m, s, _minkowski(v, outer))
-    return _p_polygon(m, s, _minkowski(v, inner) if inner is not None else v)
+    """The lower or upper bound for validated inputs with ``r > 0``.
+
+    The rounding slack of the polygons grows with |mean|; rows are grouped by the binade
+    of their largest |mean| coordinate (at least 2^-30 m) and each group gets the slack
+    of its binade's top, so a row's bound does not depend on the rows beside it."""
+    out = np.empty(m.shape[0])
+    size = float(np.max(np.abs(v)))
+    magnitude = np.max(np.abs(m), axis=1) if m.size else np.zeros(0)
+    binade = np.ceil(np.log2(np.maximum(magnitude, 2.0**-30)))
+    for b in np.unique(binade):
+        rows = np.flatnonzero(binade == b)
+        inner, outer = _disc_polygons(v, r, n_seg, size + 2.0**b)
+        polygon = (
+            _minkowski(v, outer)
+            if side == "upper"
+            else (_minkowski(v, inner) if inner is not None else v)
+        )
+        out[rows] = _p_polygon(m[rows], s[rows], polygon)
+    return out
 
 
 def _disc_polygons(
@@ -449,6 +531,12 @@ def _edge_angles(v: FloatArray) -> FloatArray:
 
 
 def _minkowski(a: FloatArray, b: FloatArray) -> FloatArray:
+    reach_b = float(np.max(np.hypot(b[:, 0], b[:, 1])))
+    if reach_b <= _NEGLIGIBLE * float(np.max(np.abs(a))):
+        # b is within rounding of a's coordinates: the sums would round into clusters
+        # of tiny edges pointing anywhere. a with its edges pushed out by b's reach
+        # contains a + b.
+        return _pushed_out(a, reach_b)
     a, b = _from_bottom(a), _from_bottom(b)
     k, n_b = a.shape[0], b.shape[0]
     keys = np.concatenate([_edge_angles(a), _edge_angles(b)])
@@ -463,6 +551,23 @@ def _minkowski(a: FloatArray, b: FloatArray) -> FloatArray:
     p = np.roll(e, 1, axis=0)
     straight = (p[:, 0] * e[:, 1] - p[:, 1] * e[:, 0] == 0.0) & (np.einsum("kj,kj->k", p, e) > 0)
     return np.ascontiguousarray(out[~straight])
+
+
+#: b is negligible next to a in :func:`_minkowski` below this ratio of their sizes.
+_NEGLIGIBLE = 2.0**20 * _EPS
+
+
+def _pushed_out(a: FloatArray, distance: float) -> FloatArray:
+    """The convex polygon ``a`` (K, 2) with every edge moved outward by ``distance``
+    (plus a relative 1e-9 and 64 ulps of ``a``, for the rounding of the vertices):
+    each vertex moves along its corner's bisector, by ``distance (n1 + n2) / (1 + n1.n2)``
+    with n1, n2 the unit outward normals of its edges."""
+    v = _from_bottom(a)
+    e = np.roll(v, -1, axis=0) - v
+    n_out = np.column_stack([e[:, 1], -e[:, 0]]) / np.hypot(e[:, 0], e[:, 1])[:, None]
+    n_in = np.roll(n_out, 1, axis=0)  # the edge ending at each vertex
+    d = distance * (1.0 + 1e-9) + 64.0 * _EPS * float(np.max(np.abs(v)))
+    return v + d * (n_in + n_out) / (1.0 + np.sum(n_in * n_out, axis=1))[:, None]
 
 
 # --------------------------------------------------------------------------
@@ -493,14 +598,20 @@ def _normal_mass(lo: FloatArray, hi: FloatArray) -> FloatArray:
 
 def _p_polygon(mean: FloatArray, cov: FloatArray, vertices: FloatArray) -> FloatArray:
     """P(r in polygon) for validated inputs; see :func:`p_convex_polygon`."""
+    return _p_polygon_rows(mean, cov, np.broadcast_to(vertices, (mean.shape[0], *vertices.shape)))
+
+
+def _p_polygon_rows(mean: FloatArray, cov: FloatArray, vertices: FloatArray) -> FloatArray:
+    """P(r_i in polygon_i) for validated inputs, ``vertices`` (N, K, 2) CCW per row
+    (repeated and collinear vertices allowed); see :func:`p_convex_polygons`."""
     n = mean.shape[0]
     out = np.zeros(n)
     if n == 0:
         return out
-    # Scale lengths by a power of two (exact) so that the polygon has size ~1.
-    _, e = np.frexp(float(np.max(np.ptp(vertices, axis=0))))
-    v = np.ldexp(vertices, -e)
-    m = np.ldexp(mean, -e)
+    # Scale lengths by a power of two (exact) so that each polygon has size ~1.
+    _, e = np.frexp(np.max(np.ptp(vertices, axis=1), axis=1))
+    v = np.ldexp(vertices, e[:, None, None] * -1)
+    m = np.ldexp(mean, -e[:, None])
     a = np.ldexp(cov[:, 0, 0], -2 * e)
     d = np.ldexp(cov[:, 1, 1], -2 * e)
     b = 0.5 * (np.ldexp(cov[:, 0, 1], -2 * e) + np.ldexp(cov[:, 1, 0], -2 * e))
@@ -518,18 +629,18 @@ def _p_polygon(mean: FloatArray, cov: FloatArray, vertices: FloatArray) -> Float
     cs, sn = np.cos(theta), np.sin(theta)
 
     if np.any(zero):
-        out[zero] = _indicator(m[zero], v)
+        out[zero] = _indicator(m[zero], v[zero])
     if np.any(rank1):
         i = np.flatnonzero(rank1)
-        dx, dy = v[None, :, 0] - m[i, 0, None], v[None, :, 1] - m[i, 1, None]
+        dx, dy = v[i, :, 0] - m[i, 0, None], v[i, :, 1] - m[i, 1, None]
         out[i] = _rank1_mass(dx, dy, cs[i], sn[i], np.sqrt(lam1[i]))
     if np.any(full):
         i = np.flatnonzero(full)
-        per_state = (v.shape[0] + _LEVELS.size + _CROSS_CAP) * _GL_MAX_NODES
+        per_state = (v.shape[1] + _LEVELS.size + _CROSS_CAP) * _GL_MAX_NODES
         chunk = max(1, _CHUNK_NODES // per_state)
         for j in range(0, i.size, chunk):
             ii = i[j : j + chunk]
-            dx, dy = v[None, :, 0] - m[ii, 0, None], v[None, :, 1] - m[ii, 1, None]
+            dx, dy = v[ii, :, 0] - m[ii, 0, None], v[ii, :, 1] - m[ii, 1, None]
             c, s = cs[ii, None], sn[ii, None]
             u = (c * dx + s * dy) / np.sqrt(lam1[ii, None])
             t = (c * dy - s * dx) / np.sqrt(lam2[ii, None])
@@ -543,10 +654,11 @@ def _p_polygon(mean: FloatArray, cov: FloatArray, vertices: FloatArray) -> Float
 
 
 def _indicator(mean: FloatArray, v: FloatArray) -> FloatArray:
-    """1.0 where the mean is in the closed CCW polygon, else 0.0 (Sigma = 0)."""
-    e = np.roll(v, -1, axis=0) - v
-    w = mean[:, None, :] - v[None, :, :]
-    left = e[None, :, 0] * w[..., 1] - e[None, :, 1] * w[..., 0]
+    """1.0 where the mean is in the closed CCW polygon, else 0.0 (Sigma = 0);
+    ``mean`` (M, 2), ``v`` (M, K, 2) or (K, 2)."""
+    e = np.roll(v, -1, axis=-2) - v
+    w = mean[:, None, :] - v
+    left = e[..., 0] * w[..., 1] - e[..., 1] * w[..., 0]
     return np.all(left >= 0.0, axis=1).astype(float)
 
 
@@ -671,7 +783,9 @@ def _integrate(u: FloatArray, t: FloatArray) -> FloatArray:
         u_lo = ul_mid[sel, None] + ul_step[sel, None] * gx
         u_hi = uh_mid[sel, None] + uh_step[sel, None] * gx
         dens = np.exp(-0.5 * nodes * nodes) * _INV_SQRT_2PI
-        piece[sel] = half[sel] * ((dens * _normal_mass(u_lo, u_hi)) @ gw)
+        # A row-wise sum, not a matrix product: BLAS may round a row differently
+        # with other rows beside it, and a state's P must not depend on its neighbours.
+        piece[sel] = half[sel] * np.sum(dens * _normal_mass(u_lo, u_hi) * gw, axis=1)
     piece[~found] = 0.0
     out[idx] = np.bincount(row, weights=piece, minlength=m)
     return out

@@ -28,6 +28,7 @@ from . import grid as grid_mod
 from .deadline import Deadline
 from .deadline import check as check_deadline
 from .errors import InvalidInputError
+from .estimates import Estimate, EstimatorResult
 from .feedback import ClosedLoopBelief, Feedback, RangeBearingMeasurement, closed_loop_belief
 from .gaussian import covariance_factor
 from .geometry import PosedRobot, sampled_collisions_counted
@@ -52,6 +53,7 @@ from .sampling import (
 from .sensors import RangeBearingSensor, range_bearing
 from .shapes import Circle, Shape
 from .streams import BLOCK_SAMPLES, OBSTACLE, OBSTACLE_STEPS, OBSTACLE_VELOCITY, Streams
+from .trajectory_bound import HUNTER_METHOD, hunter_upper_bound, pair_case, pair_lower_bounds
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -59,9 +61,7 @@ BoolArray = NDArray[np.bool_]
 
 UNION_BOUND_METHOD = (
     "union bound: min(1, sum over states and objects of the per-step analytic "
-    "probabilities or upper bounds; each grid estimate enters raised by its error "
-    f"allowance {grid_mod.GAUSSIAN_ABS_ERROR_ALLOWANCE:g} unless the grid has no "
-    "occupied cell)"
+    "probabilities or upper bounds, a grid's by its true upper bound)"
 )
 #: Appended to every analytic method when the belief is a first-order approximation.
 LINEARIZED_NOTE = (
@@ -69,14 +69,20 @@ LINEARIZED_NOTE = (
     "true state distribution, which the Monte Carlo samples"
 )
 GRID_METHOD = (
-    f"{grid_mod.GAUSSIAN_METHOD}: expectation over the Gaussian pose belief of "
-    "P(collision | pose) = 1 - prod over cells under the footprint of (1 - p_i), by a fixed "
-    f"{grid_mod.GAUSSIAN_DEFAULT_POINTS}-point scrambled Sobol rule (deterministic; "
-    f"validated absolute error below {grid_mod.GAUSSIAN_ABS_ERROR_ALLOWANCE:g})"
+    f"{grid_mod.GAUSSIAN_METHOD}: {grid_mod.GAUSSIAN_ESTIMATE_METHOD}; analytic_ci95 is its "
+    "interval, analytic_upper_bound and analytic_lower_bound true bounds"
 )
+GRID_BOUND_METHOD = f"{grid_mod.GRID_UPPER_BOUND_METHOD}; {grid_mod.GRID_LOWER_BOUND_METHOD}"
 MAX_LOWER_BOUND_METHOD = (
-    "largest single exact per-step probability or per-step lower bound over states and objects"
+    "largest single exact per-step probability or per-step lower bound over states and "
+    "objects (a grid's by its true lower bound)"
 )
+#: The analytic trajectory upper bounds: the union bound, Hunter's bound.
+TRAJECTORY_BOUNDS = ("union", "hunter")
+#: Pairs of consecutive states whose smallest per-state terms add up to at most this
+#: fraction of a candidate's union bound get no pair term: Hunter's bound rises by at
+#: most that fraction of the union bound, and the work goes to the pairs that matter.
+PAIR_SKIP_FRACTION = 0.01
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,6 +115,11 @@ class Sensor:
     sensor: RangeBearingSensor
 
 
+#: Monte Carlo estimators: plain sampling (the estimate of record) and the variance
+#: reduced ones of :mod:`conditional_qmc` and :mod:`importance`.
+ESTIMATORS = ("plain", "conditional_qmc", "importance")
+
+
 @dataclass(frozen=True)
 class MonteCarloOptions:
     """``samples`` trajectories, every random stream derived from ``seed``
@@ -130,10 +141,19 @@ class MonteCarloOptions:
     seed: int
     return_samples: int = 0
     moments: bool = True
+    #: Which estimators run (:data:`ESTIMATORS`), each with ``samples`` trajectories;
+    #: without "plain" no plain run is made (the summary then holds no moments).
+    estimators: tuple[str, ...] = ("plain",)
 
     def __post_init__(self) -> None:
         if self.samples < 1:
             raise InvalidInputError(f"must be >= 1, got {self.samples}", ("monte_carlo", "samples"))
+        unknown = [e for e in self.estimators if e not in ESTIMATORS]
+        if unknown or not self.estimators or len(set(self.estimators)) != len(self.estimators):
+            raise InvalidInputError(
+                f"must be distinct names among {list(ESTIMATORS)}, got {list(self.estimators)}",
+                ("monte_carlo", "estimators"),
+            )
         if not 0 <= self.return_samples <= self.samples:
             raise InvalidInputError(
                 f"must be in [0, samples = {self.samples}], got {self.return_samples}",
@@ -156,6 +176,14 @@ class CollisionSeries:
         Fraction of sampled trajectories in collision at state t.
     monte_carlo_ci95 : array (T+1, 2) or None
         Wilson 95% interval of each.
+    estimates : tuple of Estimate
+        The other estimators' answers (value (T+1,), ci95 (T+1, 2)), in request order.
+    analytic_upper_bound : array (T+1,) or None
+        A true upper bound where ``analytic`` is an estimate (grids).
+    analytic_ci95 : array (T+1, 2) or None
+        The 95% interval of an analytic estimate (grids).
+    analytic_bound_method : str or None
+        How the analytic bounds of an estimate were obtained.
     """
 
     analytic: FloatArray
@@ -164,6 +192,10 @@ class CollisionSeries:
     analytic_lower_bound: FloatArray | None = None
     monte_carlo: FloatArray | None = None
     monte_carlo_ci95: FloatArray | None = None
+    estimates: tuple[Estimate, ...] = ()
+    analytic_upper_bound: FloatArray | None = None
+    analytic_ci95: FloatArray | None = None
+    analytic_bound_method: str | None = None
 
 
 @dataclass(frozen=True)
@@ -217,6 +249,8 @@ class TrajectoryRisk:
     monte_carlo: float | None = None
     monte_carlo_ci95: tuple[float, float] | None = None
     monte_carlo_upper_bound: float | None = None
+    #: The other estimators' answers (scalar value, ci95 (2,)), in request order.
+    estimates: tuple[Estimate, ...] = ()
 
 
 #: Confidence level of the one-sided Monte Carlo upper bound behind decisions.
@@ -226,12 +260,12 @@ MONTE_CARLO_DECISION_METHOD = (
     "Monte Carlo trajectory probability: covers the truth with at least that probability"
 )
 TRUE_BOUND_NOTE = (
-    "the analytic union bound, a true bound here (linear model: the Gaussian belief is "
-    "exact; no grid estimate enters)"
+    "the analytic trajectory upper bound, a true bound here (linear model: the Gaussian "
+    "belief is exact)"
 )
 NOT_TRUE_BOUND_NOTE = (
-    "the analytic union bound, a bound for the Gaussian belief only (a linearized belief "
-    "or grid estimates enter it): sample with monte_carlo to decide on the true risk"
+    "the analytic trajectory upper bound, a bound for the linearized Gaussian belief only: "
+    "sample with monte_carlo to decide on the true risk"
 )
 
 
@@ -476,6 +510,7 @@ def assess(
     monte_carlo: MonteCarloOptions | None = None,
     progress: Callable[[float], None] | None = None,
     deadline: Deadline | None = None,
+    trajectory_bound: str = "union",
 ) -> RiskReport:
     """Per-step and whole-trajectory collision risk of one candidate trajectory.
 
@@ -492,10 +527,21 @@ def assess(
         Called with the completed fraction in [0, 1] during Monte Carlo.
     deadline : Deadline, optional
         Checked between objects and Monte Carlo chunks (DeadlineExceededError).
+    trajectory_bound : {"union", "hunter"}
+        The analytic trajectory upper bound: the union bound, or Hunter's bound over
+        consecutive states (:mod:`trajectory_bound`; tighter where an obstacle is near
+        for several states, and about 1-3 ms per pair of consecutive states that
+        matters).
     """
     try:
         return _assess_all(
-            [Candidate(robot, controls)], world, sensors, monte_carlo, progress, deadline
+            [Candidate(robot, controls)],
+            world,
+            sensors,
+            monte_carlo,
+            progress,
+            deadline,
+            trajectory_bound,
         )[0]
     except _CandidateError as exc:
         raise exc.error from None
@@ -509,6 +555,7 @@ def assess_batch(
     monte_carlo: MonteCarloOptions | None = None,
     progress: Callable[[float], None] | None = None,
     deadline: Deadline | None = None,
+    trajectory_bound: str = "union",
 ) -> list[RiskReport]:
     """:func:`assess` for many candidates against one world, evaluated together.
 
@@ -523,7 +570,7 @@ def assess_batch(
     Parameters
     ----------
     candidates : sequence of Candidate
-    world, sensors, monte_carlo, progress, deadline
+    world, sensors, monte_carlo, progress, deadline, trajectory_bound
         As :func:`assess`; ``progress`` reports the batch's completed fraction.
 
     Returns
@@ -538,7 +585,9 @@ def assess_batch(
         :func:`assess` would give.
     """
     try:
-        return _assess_all(candidates, world, sensors, monte_carlo, progress, deadline)
+        return _assess_all(
+            candidates, world, sensors, monte_carlo, progress, deadline, trajectory_bound
+        )
     except _CandidateError as exc:
         loc = ("candidates", exc.index, *exc.error.loc)
         raise InvalidInputError(exc.error.message, loc) from None
@@ -576,21 +625,79 @@ def _assess_all(
     monte_carlo: MonteCarloOptions | None,
     progress: Callable[[float], None] | None,
     deadline: Deadline | None,
+    trajectory_bound: str = "union",
 ) -> list[RiskReport]:
+    if trajectory_bound not in TRAJECTORY_BOUNDS:
+        raise InvalidInputError(
+            f"must be one of {list(TRAJECTORY_BOUNDS)}, got {trajectory_bound!r}",
+            ("trajectory_bound",),
+        )
     predictions = _predict_all(candidates, sensors)
     obstacle_analytic = _obstacle_analytic(candidates, predictions, world.obstacles)
     grid_analytic = _grid_analytic(candidates, predictions, world.grids, deadline)
+    check_deadline(deadline)
+    pairs: list[list[FloatArray]] = [[] for _ in candidates]
+    if trajectory_bound == "hunter":
+        pairs = _pair_terms(candidates, predictions, world, obstacle_analytic)
     sampled: list[_Sampled | None] = [None] * len(candidates)
-    if monte_carlo is not None:
+    if monte_carlo is not None and "plain" in monte_carlo.estimators:
         sampled = list(
             _monte_carlo_all(candidates, world, monte_carlo, progress, deadline, sensors)
         )
-    # Whether each grid has a possibly occupied cell: once, not once per candidate.
-    occupied = [g.grid.possibly_occupied for g in world.grids]
+    others = _other_estimators(candidates, world, monte_carlo, deadline)
     return [
-        _report(world, occupied, *parts)
-        for parts in zip(predictions, obstacle_analytic, grid_analytic, sampled, strict=True)
+        _report(world, monte_carlo, *parts)
+        for parts in zip(
+            predictions, obstacle_analytic, grid_analytic, pairs, sampled, others, strict=True
+        )
     ]
+
+
+def _other_estimators(
+    candidates: Sequence[Candidate],
+    world: World,
+    options: MonteCarloOptions | None,
+    deadline: Deadline | None,
+) -> list[list[EstimatorResult]]:
+    """The estimators besides plain sampling, per candidate in request order; each
+    derives its streams from the seed, so candidates share their draws."""
+    names = [] if options is None else [e for e in options.estimators if e != "plain"]
+    out: list[list[EstimatorResult]] = [[] for _ in candidates]
+    if not names:
+        return out
+    assert options is not None
+    from .conditional_qmc import conditional_qmc
+    from .importance import importance
+
+    run: dict[str, Callable[..., EstimatorResult]] = {
+        "conditional_qmc": conditional_qmc,
+        "importance": importance,
+    }
+    grids = [(g.id, g.grid) for g in world.grids]
+    for k, c in enumerate(candidates):
+        with _of_candidate(k):
+            if c.robot.feedback is not None:
+                raise InvalidInputError(
+                    f"{', '.join(names)} need an open-loop robot (no feedback): the closed "
+                    "loop is sampled by the plain estimator only",
+                    ("monte_carlo", "estimators"),
+                )
+            for name in names:
+                check_deadline(deadline)
+                out[k].append(
+                    run[name](
+                        c.robot.model,
+                        c.robot.uncertainty,
+                        c.robot.shape,
+                        c.controls,
+                        world.obstacles,
+                        grids,
+                        samples=options.samples,
+                        seed=options.seed,
+                        deadline=deadline,
+                    )
+                )
+    return out
 
 
 def _grid_analytic(
@@ -598,14 +705,14 @@ def _grid_analytic(
     predictions: Sequence[PropagationReport],
     grids: Sequence[Grid],
     deadline: Deadline | None,
-) -> list[list[FloatArray]]:
-    """Each grid's Gaussian rule (:func:`grid.p_collision_gaussian`) for every candidate:
-    one call per grid and robot shape, with the steps of all its candidates stacked (a
-    step's estimate depends only on its own mean and covariance)."""
+) -> list[list[grid_mod.GridGaussianRisk]]:
+    """Each grid's estimate, interval and bounds (:func:`grid.gaussian_risk`) for every
+    candidate: one call per grid and robot shape, with the steps of all its candidates
+    stacked (a step's numbers depend only on its own mean and covariance)."""
     moments = [
         pose_moments(c.robot, p.belief) for c, p in zip(candidates, predictions, strict=True)
     ]
-    out: list[list[FloatArray]] = [[] for _ in candidates]
+    out: list[list[grid_mod.GridGaussianRisk]] = [[] for _ in candidates]
     keys = [(id(c.robot.shape), m[0].shape[1]) for c, m in zip(candidates, moments, strict=True)]
     for group in _groups(keys):
         shape = candidates[group[0]].robot.shape
@@ -615,16 +722,57 @@ def _grid_analytic(
         for g in grids:
             check_deadline(deadline)
             try:
-                values = np.split(grid_mod.p_collision_gaussian(g.grid, shape, means, covs), ends)
+                found = grid_mod.gaussian_risk(g.grid, shape, means, covs)
             except InvalidInputError:
                 # Find the candidate at fault, one by one.
                 for k in group:
                     with _of_candidate(k):
-                        grid_mod.p_collision_gaussian(g.grid, shape, *moments[k])
+                        grid_mod.gaussian_risk(g.grid, shape, *moments[k])
                 raise
-            for k, value in zip(group, values, strict=True):
-                out[k].append(value)
+            parts = zip(
+                *(
+                    np.split(a, ends)
+                    for a in (
+                        found.estimate,
+                        found.std_error,
+                        found.ci95,
+                        found.upper_bound,
+                        found.lower_bound,
+                    )
+                ),
+                strict=True,
+            )
+            for k, (estimate, se, ci, upper, lower) in zip(group, parts, strict=True):
+                out[k].append(
+                    grid_mod.GridGaussianRisk(estimate, se, ci, upper, lower, found.points)
+                )
     return out
+
+
+def _pair_terms(
+    candidates: Sequence[Candidate],
+    predictions: Sequence[PropagationReport],
+    world: World,
+    obstacle_analytic: Sequence[Sequence[_ObstacleAnalytic]],
+) -> list[list[FloatArray]]:
+    """Lower bounds on P(collision with obstacle k at t and at t+1) for every candidate
+    (:func:`trajectory_bound.pair_lower_bounds`, all candidates in one call), for
+    Hunter's bound; zeros where there is none (moving obstacles, skipped pairs)."""
+    if not world.obstacles:
+        return [[] for _ in candidates]
+    cases = [
+        pair_case(
+            c.robot.shape,
+            p.belief,
+            world.obstacles,
+            robot_turns=c.robot.model.heading_index is not None,
+            relative_means=[m for m, _, _ in analytic],
+            relative_covs=[cov for _, cov, _ in analytic],
+        )
+        for c, p, analytic in zip(candidates, predictions, obstacle_analytic, strict=True)
+    ]
+    uppers = [[a.value for _, _, a in analytic] for analytic in obstacle_analytic]
+    return pair_lower_bounds(cases, upper_terms=uppers, skip_fraction=PAIR_SKIP_FRACTION)
 
 
 def _predict_all(
@@ -701,25 +849,26 @@ def _obstacle_analytic(
 
 def _report(
     world: World,
-    occupied: list[bool],
+    options: MonteCarloOptions | None,
     prediction: PropagationReport,
     obstacle_analytic: list[_ObstacleAnalytic],
-    grid_analytic: list[FloatArray],
+    grid_analytic: list[grid_mod.GridGaussianRisk],
+    pairs: list[FloatArray],
     sampled: _Sampled | None,
+    others: list[EstimatorResult],
 ) -> RiskReport:
     """One candidate's report from its analytic and Monte Carlo results."""
     obstacles, grids = world.obstacles, world.grids
     belief = prediction.belief
-    # A grid term is an estimate: raised by its error allowance it bounds the true value.
-    # A grid with no possibly occupied cell is exactly 0 and needs none.
-    terms = [a.value for _, _, a in obstacle_analytic]
-    terms += [
-        np.minimum(1.0, value + grid_mod.GAUSSIAN_ABS_ERROR_ALLOWANCE) if possible else value
-        for possible, value in zip(occupied, grid_analytic, strict=True)
-    ]
-    upper = float(min(1.0, sum(float(np.sum(t)) for t in terms))) if terms else 0.0
+    # Obstacles first: the pair terms line up with them (grids have none).
+    terms = [a.value for _, _, a in obstacle_analytic] + [g.upper_bound for g in grid_analytic]
+    union = float(min(1.0, sum(float(np.sum(t)) for t in terms))) if terms else 0.0
+    upper = hunter_upper_bound(terms, pairs) if terms else 0.0
+    hunter = upper < union
+    upper = min(upper, union)
     lower_terms = [a.value for _, _, a in obstacle_analytic if a.kind == "exact"]
     lower_terms += [a.lower_bound for _, _, a in obstacle_analytic if a.lower_bound is not None]
+    lower_terms += [g.lower_bound for g in grid_analytic]
     lower = max((float(np.max(t)) for t in lower_terms), default=0.0) if terms else 0.0
 
     obstacle_mc: list[tuple[FloatArray, FloatArray] | None] = [None] * len(obstacles)
@@ -730,43 +879,51 @@ def _report(
     if sampled is not None:
         obstacle_mc, grid_mc = list(sampled.obstacles), list(sampled.grids)
         trajectory_mc, mc_upper, summary = sampled.trajectory, sampled.upper, sampled.summary
+    elif options is not None:  # only other estimators ran
+        summary = MonteCarloSummary(options.samples, options.seed, None, None, 0)
 
     note = "" if belief.exact else LINEARIZED_NOTE
     obstacle_risks = []
-    for obstacle, (rel_mean, rel_cov, a), mc in zip(
-        obstacles, obstacle_analytic, obstacle_mc, strict=True
+    for j, (obstacle, (rel_mean, rel_cov, a), mc) in enumerate(
+        zip(obstacles, obstacle_analytic, obstacle_mc, strict=True)
     ):
         series = CollisionSeries(
             a.value,
             a.kind,
             a.method + ("" if obstacle.motion is None else MOVING_NOTE) + note,
             a.lower_bound,
-            *(mc if mc is not None else (None, None)),
+            *_fractions(mc),
+            estimates=tuple(r.obstacles[j] for r in others),
         )
         obstacle_risks.append(ObstacleRisk(obstacle.id, rel_mean, rel_cov, series))
     grid_risks = [
         GridRisk(
             g.id,
             CollisionSeries(
-                value,
+                # The estimate within the true bounds (a QMC rule can miss a tiny mass).
+                np.clip(found.estimate, found.lower_bound, found.upper_bound),
                 grid_mod.GAUSSIAN_KIND,
                 GRID_METHOD + note,
-                None,
-                *(mc if mc is not None else (None, None)),
+                found.lower_bound,
+                *_fractions(mc),
+                estimates=tuple(r.grids[j] for r in others),
+                analytic_upper_bound=found.upper_bound,
+                analytic_ci95=found.ci95,
+                analytic_bound_method=GRID_BOUND_METHOD + note,
             ),
         )
-        for g, value, mc in zip(grids, grid_analytic, grid_mc, strict=True)
+        for j, (g, found, mc) in enumerate(zip(grids, grid_analytic, grid_mc, strict=True))
     ]
-    estimated_grids = any(occupied)
     trajectory = TrajectoryRisk(
         upper,
-        UNION_BOUND_METHOD + note,
+        (HUNTER_METHOD if hunter else UNION_BOUND_METHOD) + note,
         lower if lower_terms else None,
         MAX_LOWER_BOUND_METHOD + note,
-        decide(upper, belief.exact and not estimated_grids, mc_upper),
+        decide(upper, belief.exact, mc_upper),
         monte_carlo=None if trajectory_mc is None else trajectory_mc[0],
         monte_carlo_ci95=None if trajectory_mc is None else trajectory_mc[1],
         monte_carlo_upper_bound=mc_upper,
+        estimates=tuple(r.trajectory for r in others),
     )
     return RiskReport(
         prediction.times,
@@ -778,6 +935,13 @@ def _report(
         summary,
         prediction.closed_loop,
     )
+
+
+def _fractions(
+    mc: tuple[FloatArray, FloatArray] | None,
+) -> tuple[FloatArray | None, FloatArray | None]:
+    """An object's Monte Carlo fractions and intervals, or (None, None) without."""
+    return (None, None) if mc is None else mc
 
 
 # --------------------------------------------------------------------------- Monte Carlo

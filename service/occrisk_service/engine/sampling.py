@@ -212,6 +212,23 @@ def simulate_many(
     # Noise-free roles draw nothing, so adding noise elsewhere leaves their streams alone.
     control_noise = draws.per_step(CONTROL_NOISE) if np.any(control_factor) else None
     process_noise = draws.per_step(PROCESS_NOISE) if np.any(process_factor) else None
+    if together and model.has_step_rows:
+        # Component-major throughout: every operand is a contiguous (C, N) row block and
+        # the model writes straight into the history (the same operations, so the same
+        # bits, as the row-major step below).
+        theta = np.ascontiguousarray(parameters.T)[:, None, :]  # (p, 1, N)
+        for t in range(steps):
+            u_t = u_all[:, t, :].T[:, :, None]  # (m, C, 1)
+            # The noise terms as contiguous rows (m, N) first: broadcasting a strided
+            # transpose against (C, N) blocks is ~4x slower than the copy and the sum.
+            if control_noise is not None:
+                noise = np.ascontiguousarray((control_noise(m) @ control_factor.T).T)
+                u_t = u_t + noise[:, None, :]
+            model.step_rows(history[t], u_t, theta, history[t + 1])
+            if process_noise is not None:
+                noise = np.ascontiguousarray((process_noise(n) @ process_factor.T).T)
+                history[t + 1] += noise[:, None, :]
+        return history.transpose(2, 3, 0, 1), parameters
     for t in range(steps):
         u = u_all[:, t, None, :]  # (C, 1, m)
         if control_noise is not None:

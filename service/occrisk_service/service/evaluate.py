@@ -73,12 +73,14 @@ class RiskService:
             ("body", "controls"),
             noise_field=_noise_field(request.robot),
         )
-        self._check_work([job], world, options, request.sensors)
+        self._check_work([job], world, options, request.sensors, request.trajectory_bound)
         sensors = convert.sensors_of(request.sensors)
         deadline = Deadline.after(self.settings.deadline_s)
         prefix: Loc = ("body",) if request.world is None else ("body", "world")
         paths = {k: (*prefix, k) for k in WORLD_FIELDS}
-        report = self._assess([job], world, sensors, options, self.progress, paths, deadline)[0]
+        report = self._assess(
+            [job], world, sensors, options, self.progress, paths, deadline, request.trajectory_bound
+        )[0]
         found = warnings.risk_warnings(
             robot,
             world,
@@ -126,12 +128,14 @@ class RiskService:
                     candidate.id, robot, controls, (*loc, "controls"), robot_loc, _noise_field(spec)
                 )
             )
-        self._check_work(jobs, world, options, request.sensors)
+        self._check_work(jobs, world, options, request.sensors, request.trajectory_bound)
         sensors = convert.sensors_of(request.sensors)
         paths: dict[str, Loc] = {k: ("body", "world", k) for k in WORLD_FIELDS}
         deadline = Deadline.after(self.settings.deadline_s)
         results = []
-        reports = self._assess(jobs, world, sensors, options, None, paths, deadline)
+        reports = self._assess(
+            jobs, world, sensors, options, None, paths, deadline, request.trajectory_bound
+        )
         for job, report in zip(jobs, reports, strict=True):
             found = warnings.risk_warnings(
                 job.robot,
@@ -224,7 +228,9 @@ class RiskService:
                 ("body", "monte_carlo", "return_samples"),
             )
         seed = secrets.randbits(63) if spec.seed is None else spec.seed
-        return MonteCarloOptions(spec.samples, seed, spec.return_samples, moments)
+        return MonteCarloOptions(
+            spec.samples, seed, spec.return_samples, moments, tuple(spec.estimators)
+        )
 
     def _check_work(
         self,
@@ -232,6 +238,7 @@ class RiskService:
         world: World,
         options: MonteCarloOptions | None,
         sensors: Sequence[wire.Sensor],
+        trajectory_bound: str = "union",
     ) -> None:
         """The cost model over every candidate, before any engine work."""
         total = WorkEstimate()
@@ -248,6 +255,8 @@ class RiskService:
                 returned_samples=0 if options is None else options.return_samples,
                 moving_obstacles=sum(o.motion is not None for o in world.obstacles),
                 filter_size=None if job.robot.feedback is None else measurements,
+                estimators=() if options is None else options.estimators,
+                pair_bounds=trajectory_bound == "hunter",
             )
         check_work(total, self.settings)
 
@@ -260,6 +269,7 @@ class RiskService:
         progress: Progress | None,
         paths: Mapping[str, Loc],
         deadline: Deadline,
+        trajectory_bound: str = "union",
     ) -> list[RiskReport]:
         """The engine on every candidate at once (:func:`engine.risk.assess_batch`: each
         report as the candidate alone would get, common random numbers drawn once)."""
@@ -272,6 +282,7 @@ class RiskService:
                 monte_carlo=options,
                 progress=progress,
                 deadline=deadline,
+                trajectory_bound=trajectory_bound,
             )
         except InvalidInputError as exc:
             # Engine errors name the candidate and engine fields, e.g. ("candidates", 2,

@@ -47,8 +47,22 @@ def _p_collision(s: risk.CollisionSeries) -> wire.PCollision:
         analytic_method=s.analytic_method,
         analytic_kind=s.analytic_kind,
         analytic_lower_bound=_list(s.analytic_lower_bound),
+        analytic_upper_bound=_list(s.analytic_upper_bound),
+        analytic_ci95=_list(s.analytic_ci95),
+        analytic_bound_method=s.analytic_bound_method,
         monte_carlo=_list(s.monte_carlo),
         monte_carlo_ci95=_list(s.monte_carlo_ci95),
+        estimates=[
+            wire.StateEstimate(
+                name=e.name,
+                value=e.value.tolist(),
+                ci95=e.ci95.tolist(),
+                samples=e.samples,
+                method=e.method,
+                effective_samples=e.effective_samples,
+            )
+            for e in s.estimates
+        ],
     )
 
 
@@ -126,6 +140,17 @@ def _trajectory(t: risk.TrajectoryRisk) -> wire.TrajectoryRisk:
                 source=t.decision.source,
                 method=t.decision.method,
             ),
+            estimates=[
+                wire.TrajectoryEstimate(
+                    name=e.name,
+                    value=float(e.value),
+                    ci95=[float(v) for v in e.ci95],
+                    samples=e.samples,
+                    method=e.method,
+                    effective_samples=e.effective_samples,
+                )
+                for e in t.estimates
+            ],
         )
     )
 

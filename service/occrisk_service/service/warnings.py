@@ -24,6 +24,7 @@ code                        when
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Mapping
 
 import numpy as np
@@ -67,11 +68,28 @@ def _extent(robot: risk.Robot, world: risk.World, path: np.ndarray) -> float:
     """The scenario's size (m): the larger side of the box holding the mean path, the
     obstacles (a moving one along its mean track) and the grids, at least the robot's
     diameter."""
-    points = [path[:, :2]]
-    steps = path.shape[0] - 1
+    low, high = _world_box(world, path.shape[0] - 1, robot.model.dt)
+    low = np.minimum(low, path[:, :2].min(axis=0))
+    high = np.maximum(high, path[:, :2].max(axis=0))
+    return max(float(np.max(high - low)), 2.0 * bounding_radius(robot.shape))
+
+
+#: The world's boxes by (world, steps, dt): the candidates of a batch share them.
+_WORLD_BOXES: weakref.WeakKeyDictionary[risk.World, dict[tuple[int, float], tuple]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def _world_box(world: risk.World, steps: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Corners (low, high) of the box holding the obstacles (a moving one along its mean
+    track over ``steps`` of ``dt``) and the grids; infinite when the world is empty."""
+    known = _WORLD_BOXES.setdefault(world, {})
+    if (steps, dt) in known:
+        return known[steps, dt]
+    points = [np.empty((0, 2))]
     for o in world.obstacles:
         r = bounding_radius(o.shape)
-        track = centre_moments(o.mean, o.cov, o.motion, steps, robot.model.dt)[0]
+        track = centre_moments(o.mean, o.cov, o.motion, steps, dt)[0]
         points += [track - r, track + r]
     for g in world.grids:
         grid = g.grid
@@ -81,8 +99,13 @@ def _extent(robot: risk.Robot, world: risk.World, path: np.ndarray) -> float:
         corners = np.array([[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]])
         points.append(grid.origin + corners @ np.array([[c, s], [-s, c]]))
     box = np.concatenate(points)
-    side = float(np.max(box.max(axis=0) - box.min(axis=0)))
-    return max(side, 2.0 * bounding_radius(robot.shape))
+    found = (
+        (box.min(axis=0), box.max(axis=0))
+        if box.size
+        else (np.full(2, np.inf), np.full(2, -np.inf))
+    )
+    known[steps, dt] = found
+    return found
 
 
 def _position_sd(cov: np.ndarray) -> float:
@@ -207,14 +230,23 @@ def _agreement_warnings(
     if mc is None:
         return []
     out = []
-    for kind, k, object_id, s in _series(report):
-        if s.monte_carlo is None:
-            continue
-        counts = np.rint(s.monte_carlo * mc.samples)
-        lo, hi = wilson_interval(counts, mc.samples, AGREEMENT_Z).T
-        allowance = grid_mod.GAUSSIAN_ABS_ERROR_ALLOWANCE if kind == "grids" else 0.0
-        below = s.analytic + allowance + AGREEMENT_FLOOR < lo
-        above = (s.analytic - allowance - AGREEMENT_FLOOR > hi) & (s.analytic_kind != "upper_bound")
+    sampled = [entry for entry in _series(report) if entry[3].monte_carlo is not None]
+    if not sampled:
+        return []
+    # Every object's intervals in one call (they are elementwise).
+    fractions = [entry[3].monte_carlo for entry in sampled]
+    counts = np.rint(np.stack([f for f in fractions if f is not None]) * mc.samples)
+    intervals = wilson_interval(counts.reshape(-1), mc.samples, AGREEMENT_Z)
+    for (kind, k, object_id, s), (lo, hi) in zip(
+        sampled, intervals.reshape(len(sampled), -1, 2).transpose(0, 2, 1), strict=True
+    ):
+        assert s.monte_carlo is not None
+        # An estimate with true bounds (a grid) disagrees only outside them.
+        top = s.analytic if s.analytic_upper_bound is None else s.analytic_upper_bound
+        bottom = s.analytic if s.analytic_upper_bound is None else s.analytic_lower_bound
+        assert bottom is not None
+        below = top + AGREEMENT_FLOOR < lo
+        above = (bottom - AGREEMENT_FLOOR > hi) & (s.analytic_kind != "upper_bound")
         bad = np.nonzero(below | above)[0]
         if bad.size == 0:
             continue

@@ -1,0 +1,101 @@
+"""The trajectory bound a request asks for, grid bounds in responses, and the cost of
+the estimators and of Hunter's bound counted before any work."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import pytest
+
+from occrisk import wire
+from occrisk_service.engine.errors import LimitExceededError
+from occrisk_service.service.evaluate import RiskService
+
+from ..api.conftest import lab_request
+
+EXAMPLES = Path(__file__).parents[2] / "examples"
+
+
+@pytest.fixture(scope="module")
+def service() -> RiskService:
+    return RiskService()
+
+
+def example(name: str) -> dict:
+    return json.loads((EXAMPLES / f"{name}.json").read_text())
+
+
+def test_hunter_is_asked_for_and_never_above_the_union_bound(service):
+    body = example("safe_pass")
+    union = service.risk(wire.RiskRequest.model_validate(body)).trajectory.p_collision
+    body["trajectory_bound"] = "hunter"
+    hunter = service.risk(wire.RiskRequest.model_validate(body)).trajectory.p_collision
+    assert union.upper_bound_method.startswith("union bound")
+    assert hunter.upper_bound_method.startswith("Hunter bound")
+    # The pass by the obstacle spans several states: the pairs take a real share off.
+    assert hunter.upper_bound < 0.7 * union.upper_bound
+    assert hunter.monte_carlo == union.monte_carlo  # nothing else changes
+
+
+def test_a_batch_candidate_gets_the_hunter_bound_it_gets_alone(service):
+    body = example("safe_pass")
+    body["trajectory_bound"] = "hunter"
+    batch = wire.BatchRequest.model_validate(
+        {
+            "world": {"obstacles": body["obstacles"], "grids": body.get("grids", [])},
+            "robot": body["robot"],
+            "monte_carlo": body.get("monte_carlo"),
+            "trajectory_bound": "hunter",
+            "candidates": [
+                {"id": "other", "controls": [[1.0, 0.05]] * len(body["controls"])},
+                {"id": "plan", "controls": body["controls"]},
+            ],
+        }
+    )
+    found = service.risk_batch(batch).results[1].trajectory.p_collision
+    alone_body = copy.deepcopy(body)
+    alone_body["sensors"] = []
+    alone = service.risk(wire.RiskRequest.model_validate(alone_body)).trajectory.p_collision
+    assert found == alone
+
+
+def test_grids_answer_with_an_interval_and_true_bounds(service):
+    answer = service.risk(wire.RiskRequest.model_validate(lab_request()))
+    p = answer.grids[0].p_collision
+    assert p.analytic_kind == "estimate"
+    assert p.analytic_upper_bound is not None and p.analytic_lower_bound is not None
+    assert p.analytic_ci95 is not None and p.analytic_bound_method
+    for lo, value, hi, (c_lo, c_hi) in zip(
+        p.analytic_lower_bound, p.analytic, p.analytic_upper_bound, p.analytic_ci95, strict=True
+    ):
+        assert lo <= c_lo <= value <= c_hi <= hi
+
+
+@pytest.mark.parametrize(
+    ("change", "term"),
+    [
+        (
+            {"monte_carlo": {"samples": 100_000, "seed": 1, "estimators": ["conditional_qmc"]}},
+            "conditional_states",
+        ),
+        ({"trajectory_bound": "hunter", "controls": [[1.0, 0.0]] * 2000}, "analytic_evaluations"),
+    ],
+)
+def test_the_estimators_and_hunter_are_counted_before_any_work(change, term):
+    body = lab_request()
+    body.update(change)
+    body["grids"] = []
+    if "controls" in change:
+        body["obstacles"] = [dict(body["obstacles"][0], id=f"o{k}") for k in range(10)]
+        body.pop("monte_carlo")
+    service = RiskService()
+    with pytest.raises(LimitExceededError) as caught:
+        service.risk(wire.RiskRequest.model_validate(body))
+    assert term in str(caught.value)
+    # Without the estimator or the pairs the same request is within the limits.
+    body.pop("trajectory_bound", None)
+    if "monte_carlo" in body:
+        body["monte_carlo"] = {"samples": 1000, "seed": 1}
+    assert service.risk(wire.RiskRequest.model_validate(body)).trajectory is not None
