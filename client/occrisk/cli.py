@@ -770,6 +770,7 @@ def render(result: RiskResult, threshold: float, *, scenario: str, service: str)
         )
     if not safe and source == "upper_bound":
         lines.append(
-            "          the union bound is conservative; --samples N adds the Monte Carlo estimate"
+            "          the analytic bound is conservative; --samples N adds the Monte Carlo "
+            "estimate (and --bound hunter tightens the bound near obstacles)"
         )
     return "\n".join(lines)

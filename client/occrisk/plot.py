@@ -565,7 +565,7 @@ def _draw_probabilities(
 
     span = (float(times[0]), float(times[-1]) if times.size > 1 else float(times[0]) + 1.0)
     levels: list[tuple[float | None, Literal["--", ":", "-"], str]] = [
-        (trajectory.upper_bound, "--", "trajectory: analytic upper bound (union)"),
+        (trajectory.upper_bound, "--", f"trajectory: analytic {_bound_name(trajectory)}"),
         (trajectory.lower_bound, ":", "trajectory: analytic lower bound"),
         (trajectory.monte_carlo, "-", "trajectory: Monte Carlo, 95% band"),
     ]
@@ -606,3 +606,9 @@ def _draw_probabilities(
     )
     ax.grid(True, which="major", alpha=0.3)
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncols=2, fontsize=7)
+
+
+def _bound_name(trajectory: Any) -> str:
+    """The trajectory upper bound's name for a legend: Hunter's or the union bound."""
+    method = str(getattr(trajectory, "upper_bound_method", ""))
+    return "upper bound (Hunter)" if method.startswith("Hunter") else "upper bound (union)"

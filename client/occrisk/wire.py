@@ -665,10 +665,11 @@ class Decision(_Model):
 
 
 class TrajectoryPCollision(_Model):
-    """P(collision at any state with anything): the analytic union ``upper_bound`` and
-    largest-term ``lower_bound``; the Monte Carlo estimate of record with its Wilson 95%
-    interval and its one-sided exact (Clopper-Pearson) 95% ``monte_carlo_upper_bound``;
-    and the ``decision`` bound."""
+    """P(collision at any state with anything): the analytic ``upper_bound`` (the union
+    bound, or Hunter's bound over consecutive states; ``upper_bound_method`` says which)
+    and largest-term ``lower_bound``; the Monte Carlo estimate of record with its Wilson
+    95% interval and its one-sided exact (Clopper-Pearson) 95% ``monte_carlo_upper_bound``;
+    the ``decision`` bound; the other estimators' ``estimates``."""
 
     upper_bound: float
     upper_bound_method: str

@@ -154,6 +154,12 @@ CASES: list[tuple[str, tuple, object, tuple]] = [
     ),
     ("no estimator", ("monte_carlo", "estimators"), [], ("body", "monte_carlo", "estimators")),
     (
+        "too few samples for conditional_qmc",
+        ("monte_carlo",),
+        {"samples": 2, "estimators": ["conditional_qmc"]},
+        ("body", "monte_carlo", "samples"),
+    ),
+    (
         "radius below a nanometre",
         ("robot", "shape", "radius"),
         1e-12,

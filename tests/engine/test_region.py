@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from typing import Any
 
 import mpmath as mp
 import numpy as np
@@ -26,6 +27,7 @@ from occrisk_service.engine.region import (
     minkowski_sum,
     p_convex_polygon,
     p_convex_polygons,
+    p_rounded_boxes_bound,
     p_rounded_polygon_bound,
     p_rounded_polygon_bounds,
 )
@@ -729,3 +731,119 @@ def test_a_radius_below_the_rounding_of_the_polygon_still_brackets_it(radius):
     assert np.all(upper >= plain) and np.all(lower <= upper)
     np.testing.assert_allclose(upper, plain, rtol=1e-10, atol=1e-11)
     np.testing.assert_allclose(lower, plain, rtol=1e-10, atol=1e-11)
+
+
+# ------------------------------------------------------------------- rounded boxes, one per row
+
+
+def _box(half: np.ndarray) -> np.ndarray:
+    hx, hy = half
+    return np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+
+
+def _box_rows(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Means near and far, covariances from 1e-3 to 0.5 (some zero, some rank one), box
+    half sides of three sizes."""
+    mean = rng.normal(0.0, 0.6, (n, 2))
+    a = rng.normal(size=(n, 2, 2)) * rng.choice([1e-3, 0.1, 0.5], (n, 1, 1))
+    cov = a @ a.transpose(0, 2, 1)
+    cov[::9] = 0.0
+    cov[4::9] = np.outer([1.0, 2.0], [1.0, 2.0]) * 0.01
+    return mean, cov, rng.choice([0.025, 0.1, 0.4], (n, 2))
+
+
+@pytest.mark.parametrize("radius", [0.0, 1e-300, 1e-12, 0.05, 0.4])
+def test_rounded_boxes_match_the_rounded_polygon_bound_box_by_box(radius):
+    """The same regions as p_rounded_polygon_bound (built by a merge there): the numbers
+    agree to the integration's rounding; below the rounding slack the outer polygon is
+    built differently there (pushed out), within 1e-12."""
+    rng = np.random.default_rng(11)
+    mean, cov, half = _box_rows(rng, 45)
+    for side in ("lower", "upper"):
+        got = p_rounded_boxes_bound(mean, cov, half, radius, side, 24)
+        ref = [
+            p_rounded_polygon_bound(
+                mean[i : i + 1], cov[i : i + 1], _box(half[i]), radius, side, 24
+            )[0]
+            for i in range(mean.shape[0])
+        ]
+        np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
+    plain = np.array([p1(mean[i], cov[i], _box(half[i])) for i in range(mean.shape[0])])
+    # Q ⊕ C contains Q (whatever the radius), Q ⊕ I lies in Q ⊕ disc.
+    assert np.all(p_rounded_boxes_bound(mean, cov, half, radius, "upper", 24) >= plain - 1e-16)
+
+
+@pytest.mark.parametrize(
+    ("mean", "cov"),
+    [
+        ([0.3, 0.2], [[0.3, 0.1], [0.1, 0.2]]),
+        ([1.8, 0.3], [[0.05, 0.0], [0.0, 0.02]]),  # beside a flat side
+        ([0.0, 3.0], [[0.2, 0.05], [0.05, 0.3]]),  # far: P ~ 6e-5
+        ([-1.6, -1.2], [[0.02, 0.01], [0.01, 0.03]]),  # near a corner arc
+        (ARC_45, [[1e-4, 0.0], [0.0, 1e-4]]),  # on the arc, sigma 0.01
+        (1.001 * ARC_45, [[1e-6, 0.0], [0.0, 1e-6]]),  # just outside, sigma 1e-3
+    ],
+)
+def test_rounded_boxes_bracket_the_exact_rounded_rectangle(mean, cov):
+    """Safety to 1e-12 against mpmath (arcs included): both sides of the 2 x 1 box rounded
+    by 0.4 in one call, lower <= P <= upper; the gap small where sigma >> the M-gon band."""
+    mean, cov = np.asarray(mean, dtype=float), np.asarray(cov, dtype=float)
+    truth = mp_rounded_rectangle(mean, cov, 1.0, 0.5, 0.4)
+    lower, upper = p_rounded_boxes_bound(
+        np.stack([mean, mean]), np.stack([cov, cov]), [[1.0, 0.5]] * 2, 0.4, ["lower", "upper"]
+    )
+    assert lower <= truth + 1e-12 and truth <= upper + 1e-12, (lower, truth, upper)
+    if np.linalg.eigvalsh(cov)[0] >= 0.01:
+        assert upper - lower <= 0.02 * truth
+
+
+def test_rounded_boxes_rows_do_not_depend_on_their_neighbours():
+    """Mixed sizes, radii and sides in one call: each row bit for bit as alone, in any
+    order (its rounding slack comes from its own mean)."""
+    rng = np.random.default_rng(5)
+    mean, cov, half = _box_rows(rng, 60)
+    mean[::7] *= 1e3  # other binades of |mean|
+    radius = rng.choice([0.0, 0.2, 0.35], 60)
+    side = rng.choice(["lower", "upper"], 60)
+    whole = p_rounded_boxes_bound(mean, cov, half, radius, side, 24)
+    alone = [
+        p_rounded_boxes_bound(
+            mean[i : i + 1], cov[i : i + 1], half[i : i + 1], radius[i], side[i], 24
+        )[0]
+        for i in range(60)
+    ]
+    np.testing.assert_array_equal(whole, alone)
+    rev = p_rounded_boxes_bound(mean[::-1], cov[::-1], half[::-1], radius[::-1], side[::-1], 24)
+    np.testing.assert_array_equal(rev[::-1], whole)
+    assert np.ptp(whole) > 0.1
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "loc"),
+    [
+        ({"half": np.ones((3, 2))}, ("half",)),
+        ({"half": [[0.1, 0.0], [0.1, 0.1]]}, ("half",)),
+        ({"half": [[0.1, np.nan], [0.1, 0.1]]}, ("half",)),
+        ({"radius": -0.1}, ("radius",)),
+        ({"radius": [0.1, 0.1, 0.1]}, ("radius",)),
+        ({"radius": [0.1, math.inf]}, ("radius",)),
+        ({"side": "middle"}, ("side",)),
+        ({"side": ["upper", "lower", "upper"]}, ("side",)),
+        ({"segments": 7}, ("segments",)),
+        ({"segments": True}, ("segments",)),
+        ({"cov": np.broadcast_to([[1.0, 2.0], [2.0, 1.0]], (2, 2, 2))}, ("cov",)),
+    ],
+)
+def test_rounded_boxes_reject_bad_input(kwargs, loc):
+    args: dict[str, Any] = {
+        "mean": np.zeros((2, 2)),
+        "cov": np.broadcast_to(np.eye(2), (2, 2, 2)),
+        "half": [[0.1, 0.2], [0.3, 0.1]],
+        "radius": 0.2,
+        "side": "upper",
+        "segments": 24,
+    }
+    args.update(kwargs)
+    with pytest.raises(InvalidInputError) as err:
+        p_rounded_boxes_bound(**args)
+    assert err.value.loc == loc

@@ -63,6 +63,7 @@ perturbed by a few ulps).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -80,6 +81,7 @@ __all__ = [
     "minkowski_sum",
     "p_convex_polygon",
     "p_convex_polygons",
+    "p_rounded_boxes_bound",
     "p_rounded_polygon_bound",
     "p_rounded_polygon_bounds",
 ]
@@ -372,6 +374,153 @@ def p_rounded_polygon_bound(
     if r == 0.0:
         return _p_polygon(m, s, v)
     return _rounded_side(m, s, v, r, n_seg, side)
+
+
+def p_rounded_boxes_bound(
+    mean: ArrayLike,
+    cov: ArrayLike,
+    half: ArrayLike,
+    radius: ArrayLike,
+    side: str | ArrayLike,
+    segments: int = 64,
+) -> FloatArray:
+    """One bound per row of the probability of a rounded axis-aligned box, all rows at once.
+
+    Row ``i`` bounds ``P(r_i in B_i ⊕ disc(rho_i))`` for ``r_i ~ N(mean_i, cov_i)`` and the
+    centred box ``B_i = [-h_x, h_x] x [-h_y, h_y]`` (``half_i = (h_x, h_y)``), from below
+    (``side_i = "lower"``: ``B_i ⊕ I``) or above (``"upper"``: ``B_i ⊕ C``), with ``I`` and
+    ``C`` the inscribed and circumscribed polygons of :func:`p_rounded_polygon_bounds` (the
+    regular ``M``-gon's directions plus the box's normals) and the same per-row rounding
+    slack ``32 eps (rho + max(h) + 2^b)``, ``2^b`` the binade top of the row's largest
+    ``|mean|`` coordinate (at least 2^-30): a row's bound depends on its own inputs only.
+
+    The sums are built without a merge: with the box's normals among the directions
+    ``theta_j`` of ``C``, each vertex of ``B ⊕ C`` is ``(sgn(cos m_j) h_x, sgn(sin m_j) h_y)
+    + rho_out_j (cos m_j, sin m_j)`` at the mid-angles ``m_j`` (``rho_out_j = rho / cos(
+    step_j / 2) + slack``); ``B ⊕ I`` has the vertex ``corner + (rho - slack)(cos theta_j,
+    sin theta_j)`` per direction, two (the face's ends) at the box's normals. All rows are
+    integrated in one :func:`p_convex_polygons` pass (padding by repeated vertices, which
+    changes no bit).
+
+    Parameters
+    ----------
+    mean : array_like, shape (N, 2)
+        Means of the position relative to the box centre (m).
+    cov : array_like, shape (N, 2, 2)
+        Covariances (m^2), symmetric PSD, may be singular.
+    half : array_like, shape (N, 2)
+        Half sides ``(h_x, h_y)`` of each box (m), finite and > 0.
+    radius : float or array_like, shape (N,)
+        Rounding radius ``rho`` per row (m), finite and >= 0.
+    side : {"lower", "upper"} or array_like of them, shape (N,)
+        Which bound per row.
+    segments : int, optional
+        Number ``M >= 8`` of uniform directions, as :func:`p_rounded_polygon_bounds`.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        ``lower_i <= P(r_i in B_i ⊕ disc(rho_i))`` or ``upper_i >=`` it, up to the
+        absolute error of :func:`p_convex_polygon` (typically 1e-16); for ``rho = 0`` the
+        box's probability. Equal to :func:`p_rounded_polygon_bound` of the row's box up
+        to that error (the same region; the vertices are computed differently).
+
+    Raises
+    ------
+    InvalidInputError
+        If a shape is wrong, a value is not finite, a covariance is not PSD, a half side
+        is not > 0, a radius is negative, ``segments`` is not an integer >= 8, or a side
+        is not "lower" or "upper" (``loc`` names the argument).
+    """
+    m, s = as_planar_gaussians(mean, cov)
+    n = m.shape[0]
+    h = np.asarray(half, dtype=float)
+    if h.shape != (n, 2):
+        raise InvalidInputError(f"half must have shape ({n}, 2), got {h.shape}", ("half",))
+    if not (np.all(np.isfinite(h)) and np.all(h > 0.0)):
+        raise InvalidInputError("half sides must be finite and > 0", ("half",))
+    r = np.asarray(radius, dtype=float)
+    if r.ndim > 1 or (r.ndim == 1 and r.shape[0] != n):
+        raise InvalidInputError(f"radius must be a number or shape ({n},)", ("radius",))
+    r = np.broadcast_to(r, (n,))
+    if not (np.all(np.isfinite(r)) and np.all(r >= 0.0)):
+        raise InvalidInputError("radius must be finite numbers >= 0", ("radius",))
+    sd = np.asarray(side)
+    if sd.ndim > 1 or (sd.ndim == 1 and sd.shape[0] != n):
+        raise InvalidInputError(f"side must be a string or shape ({n},)", ("side",))
+    sd = np.broadcast_to(sd, (n,))
+    upper = sd == "upper"
+    if not np.all(upper | (sd == "lower")):
+        raise InvalidInputError("side must be 'lower' or 'upper'", ("side",))
+    if isinstance(segments, bool) or not isinstance(segments, int | np.integer):
+        raise InvalidInputError("segments must be an integer >= 8", ("segments",))
+    if int(segments) < 8:
+        raise InvalidInputError(f"segments must be >= 8, got {int(segments)}", ("segments",))
+    return _p_polygon_rows(m, s, _rounded_boxes(m, h, r, upper, int(segments)))
+
+
+# The box's outward normals (0, pi/2, pi, 3 pi/2) and, for B ⊕ I, the corner sign pairs
+# of the face's two ends at each (counter-clockwise).
+_BOX_NORMALS = np.array([0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi])
+_FACE_ENDS = np.array(
+    [[[1, -1], [1, 1]], [[1, 1], [-1, 1]], [[-1, 1], [-1, -1]], [[-1, -1], [1, -1]]]
+)
+
+
+@functools.lru_cache(maxsize=16)
+def _box_geometry(n_seg: int) -> tuple[FloatArray, ...]:
+    """The row-independent parts of :func:`_rounded_boxes` for ``n_seg`` directions
+    (read-only): the directions ``theta`` of :func:`_disc_polygons` for an axis-aligned box
+    (the uniform ones and the box's normals), the outer vertices' corner signs, unit
+    directions (mid-angles) and ``1 / cos(step / 2)``; the inner vertices' corner signs
+    and unit directions (two vertices, the face's ends, at each normal)."""
+    uniform = (2.0 * np.arange(n_seg) + 1.0) * (math.pi / n_seg)
+    gap = np.abs(np.angle(np.exp(1j * (uniform[:, None] - _BOX_NORMALS[None, :]))))
+    theta = np.unique(np.concatenate([uniform[np.all(gap > 1e-6, axis=1)], _BOX_NORMALS]))
+    step = np.diff(np.concatenate([theta, theta[:1] + 2.0 * math.pi]))
+    # Outer: one vertex per mid-angle, the box corner of its quadrant plus C's vertex.
+    mid = theta + 0.5 * step
+    out_dir = np.column_stack([np.cos(mid), np.sin(mid)])
+    out_sign = np.sign(out_dir)
+    out_cos = np.cos(0.5 * step)
+    # Inner: I's vertex per direction plus the corner (both face ends at a normal, where
+    # the sign of the other coordinate is 0 or rounding).
+    is_normal = np.isin(theta, _BOX_NORMALS)
+    repeat = np.where(is_normal, 2, 1)
+    which = np.repeat(np.arange(theta.size), repeat)
+    in_dir = np.column_stack([np.cos(theta), np.sin(theta)])[which]
+    in_sign = np.sign(in_dir)
+    in_sign[np.repeat(is_normal, repeat)] = _FACE_ENDS.reshape(-1, 2)
+    parts = (out_sign, out_dir, out_cos, in_sign, in_dir)
+    for x in parts:
+        x.setflags(write=False)
+    return parts
+
+
+def _rounded_boxes(
+    m: FloatArray, half: FloatArray, r: FloatArray, upper: NDArray[np.bool_], n_seg: int
+) -> FloatArray:
+    """Vertices (N, K, 2), counter-clockwise, of ``B_i ⊕ C`` (``upper``) or ``B_i ⊕ I``
+    per row (see :func:`p_rounded_boxes_bound`); ``K`` = directions + 4, the outer ones
+    padded by repeating their last vertex."""
+    n = m.shape[0]
+    out_sign, out_dir, out_cos, in_sign, in_dir = _box_geometry(n_seg)
+    n_out = out_dir.shape[0]
+    magnitude = np.max(np.abs(m), axis=1) if n else np.zeros(0)
+    reach = np.max(half, axis=1) + np.exp2(np.ceil(np.log2(np.maximum(magnitude, 2.0**-30))))
+    # As _disc_polygons: rounding moves no boundary by more than this (per row).
+    slack = 32.0 * _EPS * (r + reach)
+    out = np.empty((n, in_dir.shape[0], 2))
+    up = np.flatnonzero(upper)
+    # C's circumradius per direction, r / cos(step / 2) + slack (none for r = 0: the box).
+    rad_out = np.where(r[up] > 0.0, 1.0, 0.0)[:, None] * (r[up, None] / out_cos + slack[up, None])
+    out[up, :n_out] = out_sign * half[up, None, :] + rad_out[:, :, None] * out_dir
+    out[up, n_out:] = out[up, n_out - 1 : n_out]  # padding
+    lo = np.flatnonzero(~upper)
+    # I's radius r - slack; 0 below the slack (the box itself).
+    rad_in = np.where(r[lo] > slack[lo], r[lo] - slack[lo], 0.0)
+    out[lo] = in_sign * half[lo, None, :] + rad_in[:, None, None] * in_dir
+    return out
 
 
 def _rounded_inputs(

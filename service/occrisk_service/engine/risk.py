@@ -118,6 +118,8 @@ class Sensor:
 #: Monte Carlo estimators: plain sampling (the estimate of record) and the variance
 #: reduced ones of :mod:`conditional_qmc` and :mod:`importance`.
 ESTIMATORS = ("plain", "conditional_qmc", "importance")
+#: Fewest samples conditional_qmc can make an interval from.
+CONDITIONAL_MIN_SAMPLES = 4
 
 
 @dataclass(frozen=True)
@@ -153,6 +155,12 @@ class MonteCarloOptions:
             raise InvalidInputError(
                 f"must be distinct names among {list(ESTIMATORS)}, got {list(self.estimators)}",
                 ("monte_carlo", "estimators"),
+            )
+        if "conditional_qmc" in self.estimators and self.samples < CONDITIONAL_MIN_SAMPLES:
+            raise InvalidInputError(
+                f"conditional_qmc needs at least {CONDITIONAL_MIN_SAMPLES} samples (two "
+                f"independent scrambles of two points for its interval), got {self.samples}",
+                ("monte_carlo", "samples"),
             )
         if not 0 <= self.return_samples <= self.samples:
             raise InvalidInputError(
@@ -684,8 +692,8 @@ def _other_estimators(
                 )
             for name in names:
                 check_deadline(deadline)
-                out[k].append(
-                    run[name](
+                try:
+                    found = run[name](
                         c.robot.model,
                         c.robot.uncertainty,
                         c.robot.shape,
@@ -696,7 +704,12 @@ def _other_estimators(
                         seed=options.seed,
                         deadline=deadline,
                     )
-                )
+                except InvalidInputError as exc:
+                    # The estimators name their own options; they are the request's.
+                    if exc.loc[:1] in (("samples",), ("seed",)):
+                        raise InvalidInputError(exc.message, ("monte_carlo", *exc.loc)) from None
+                    raise
+                out[k].append(found)
     return out
 
 

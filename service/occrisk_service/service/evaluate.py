@@ -228,9 +228,10 @@ class RiskService:
                 ("body", "monte_carlo", "return_samples"),
             )
         seed = secrets.randbits(63) if spec.seed is None else spec.seed
-        return MonteCarloOptions(
-            spec.samples, seed, spec.return_samples, moments, tuple(spec.estimators)
-        )
+        with convert.relocated({}):
+            return MonteCarloOptions(
+                spec.samples, seed, spec.return_samples, moments, tuple(spec.estimators)
+            )
 
     def _check_work(
         self,

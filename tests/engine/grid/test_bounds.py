@@ -481,3 +481,149 @@ def test_validation_names_the_field(kwargs: dict[str, Any], loc: str):
     with pytest.raises(InvalidInputError) as info:
         gaussian_risk(**args)
     assert info.value.loc == (loc,)
+
+
+# --------------------------------------------------------------------------- batching
+
+
+def _patchy_grid(rng: np.random.Generator, p_uncertain: float | None = None) -> OccupancyGrid:
+    """A 40 x 30 grid (h = 0.1, offset origin): certain rectangles of several sizes and
+    scattered uncertain cells (p random, or all ``p_uncertain``)."""
+    p = np.zeros((30, 40))
+    for _ in range(6):
+        j, i = rng.integers(0, 27), rng.integers(0, 36)
+        p[j : j + rng.integers(1, 4), i : i + rng.integers(1, 5)] = 1.0
+    cells = rng.random((30, 40)) < 0.05
+    p[cells & (p < 1.0)] = rng.uniform(0.05, 0.9, cells.sum())[: (cells & (p < 1.0)).sum()]
+    if p_uncertain is not None:
+        p = np.where(cells, p_uncertain, 0.0)
+    return OccupancyGrid(np.array([-1.3, 0.4]), 0.1, 40, 30, p.ravel())
+
+
+def test_nearby_items_are_those_of_the_truncation_box_by_brute_force():
+    """The (state, item) pairs found through the summed-area table equal a brute-force
+    enumeration of the cells of each state's box (every column and row of it), each
+    certain cell replaced by its block."""
+    rng = np.random.default_rng(21)
+    grid = _patchy_grid(rng)
+    n = 40
+    mean = np.column_stack([rng.uniform(-2.0, 3.5, n), rng.uniform(0.0, 3.8, n), np.zeros(n)])
+    sd = rng.uniform(0.0, 0.2, (n, 2))
+    cov = np.zeros((n, 2, 2))
+    cov[:, 0, 0], cov[:, 1, 1] = sd[:, 0] ** 2, sd[:, 1] ** 2
+    reach = 0.25
+    state, centre, half, p, dropped = bounds_mod._nearby_items(grid, mean, cov, reach)
+    got = {
+        (int(s), *np.round(c, 9), *np.round(hf, 9), float(q))
+        for s, c, hf, q in zip(state, centre, half, p, strict=True)
+    }
+    blocks, block_of = grid._certain_blocks
+    listed = {int(c): k for k, c in enumerate(grid._occupied)}
+    expected = set()
+    kept = np.zeros(n, dtype=int)
+    k, h = GAUSSIAN_TRUNCATION_SIGMAS, grid.resolution
+    for s in range(n):
+        r = k * sd[s] + reach
+        lo = (mean[s, :2] - r - grid.origin) / h
+        hi = (mean[s, :2] + r - grid.origin) / h
+        for j in range(max(0, math.floor(lo[1]) - 1), min(grid.height, math.floor(hi[1]) + 2)):
+            for i in range(max(0, math.floor(lo[0]) - 1), min(grid.width, math.floor(hi[0]) + 2)):
+                if grid.probabilities[j, i] == 0.0:
+                    continue
+                kept[s] += 1
+                b = block_of[listed[j * grid.width + i]]
+                i0, j0, i1, j1 = blocks[b] if b >= 0 else (i, j, i + 1, j + 1)
+                c = grid.origin + 0.5 * h * np.array([i0 + i1, j0 + j1])
+                hf = 0.5 * h * np.array([i1 - i0, j1 - j0])
+                q = 1.0 if b >= 0 else float(grid.probabilities[j, i])
+                expected.add((s, *np.round(c, 9), *np.round(hf, 9), q))
+    assert got == expected
+    assert len(state) == len(got)  # one pair per (state, item)
+    np.testing.assert_array_equal(dropped, kept < grid._occupied.size)
+    assert 0 < len(got) and np.any(kept == 0)
+
+
+def test_refinement_and_lower_bookkeeping_against_direct_region_integrals(monkeypatch):
+    """With the cheap tier replaced by the (valid, useless) bound 1, every item of a state
+    with equal p is refined, so upper = sum_i p q_i^up + tail and lower = p q^lo of the
+    item with the largest q^up: checked against p_rounded_polygon_bound item by item. The
+    lower of a state is first guessed on its first cheap item and redone where the largest
+    moved: that path is taken here."""
+    from occrisk_service.engine import region
+
+    rng = np.random.default_rng(8)
+    grid = _patchy_grid(rng, p_uncertain=0.4)
+    n = 30
+    mean = np.column_stack([rng.uniform(-1.0, 2.5, n), rng.uniform(0.6, 3.2, n), np.zeros(n)])
+    a = rng.normal(size=(n, 2, 2)) * 0.06
+    cov = a @ a.transpose(0, 2, 1) + 1e-4 * np.eye(2)
+    shape = Circle(0.15)
+    monkeypatch.setattr(
+        bounds_mod, "_cheap_bound", lambda offset, *args, **kw: np.ones(offset.shape[0])
+    )
+    upper, lower = gaussian_bounds(grid, shape, mean[:, :2], cov)
+    state, centre, half, p, dropped = bounds_mod._nearby_items(grid, mean, cov, 0.15)
+    tail = math.exp(-0.5 * GAUSSIAN_TRUNCATION_SIGMAS**2)
+    moved = 0
+    for s in range(n):
+        items = np.flatnonzero(state == s)
+        assert items.size <= bounds_mod._MAX_REFINED
+        if items.size == 0:
+            assert lower[s] == 0.0
+            continue
+        off = mean[s, :2] - centre[items]
+        q_up, q_lo = (
+            np.array(
+                [
+                    region.p_rounded_polygon_bound(
+                        off[k : k + 1], cov[s : s + 1], _corners(half[i]), 0.15, side, 24
+                    )[0]
+                    for k, i in enumerate(items)
+                ]
+            )
+            for side in ("upper", "lower")
+        )
+        expected = np.sum(p[items] * q_up) + (tail if dropped[s] else 0.0)
+        np.testing.assert_allclose(upper[s], min(expected, 1.0), rtol=1e-9, atol=1e-15)
+        top = int(np.argmax(p[items] * q_up))
+        moved += top != 0
+        np.testing.assert_allclose(lower[s], p[items[top]] * q_lo[top], rtol=1e-9, atol=1e-15)
+    assert moved > 0
+
+
+def _corners(half: np.ndarray) -> np.ndarray:
+    hx, hy = half
+    return np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+
+
+def test_region_integrals_of_all_item_sizes_and_both_sides_share_one_call(monkeypatch):
+    """The cost of a region integral is mostly per call: items of every size, and the
+    lower bound's items, go to p_rounded_boxes_bound together (at most one call per
+    refinement round plus one), and each row's value is what it gets alone."""
+    from occrisk_service.engine import region
+
+    calls: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    inner = region.p_rounded_boxes_bound
+
+    def spy(mean, cov, half, radius, side, segments):
+        out = inner(mean, cov, half, radius, side, segments)
+        calls.append((np.asarray(half), np.broadcast_to(side, (len(mean),)), out))
+        alone = [
+            inner(mean[i : i + 1], cov[i : i + 1], half[i : i + 1], radius[i], side[i], segments)[0]
+            for i in range(len(mean))
+        ]
+        np.testing.assert_array_equal(out, alone)
+        return out
+
+    monkeypatch.setattr(region, "p_rounded_boxes_bound", spy)
+    rng = np.random.default_rng(4)
+    grid = _patchy_grid(rng)
+    n = 60
+    mean = np.column_stack([rng.uniform(-1.3, 2.7, n), rng.uniform(0.4, 3.4, n)])
+    a = rng.normal(size=(n, 2, 2)) * 0.08
+    cov = a @ a.transpose(0, 2, 1)
+    upper, lower = gaussian_bounds(grid, Circle(0.2), mean, cov)
+    assert 1 <= len(calls) <= bounds_mod._PASSES + 1
+    half, side, _ = calls[0]
+    assert len(np.unique(half, axis=0)) >= 2 and set(side) == {"lower", "upper"}
+    assert np.all(lower <= upper) and np.any(lower > 1e-3)

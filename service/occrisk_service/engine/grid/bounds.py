@@ -53,11 +53,14 @@ The probability of each region under the position marginal is bounded in two tie
    with ``b = (c - mean)^perp`` (where ``Sigma`` is conditioned better than 1e6).
 2. *Exact region integrals for the largest terms.* Per state, in decreasing order of
    ``p q``, the cheap values are replaced by region integrals
-   (``region.p_rounded_polygon_bound(..., "upper")`` with a circumscribed
-   :data:`_SEGMENTS`-gon, or ``region.p_convex_polygon``; the items of one size share
-   one polygon, moved by translation, ``P(x in Q + c) = P(x - c in Q)``: one vectorized
-   call per size) until the cheap rest is at most 1% of the state's bound or 1e-9, or
-   :data:`_MAX_REFINED` items are refined; the smaller of the two values is kept.
+   (``region.p_rounded_boxes_bound`` with a circumscribed :data:`_SEGMENTS`-gon, or
+   ``region.p_convex_polygon``; each item's region centred at 0, ``P(x in Q + c) =
+   P(x - c in Q)``) until the cheap rest is at most 1% of the state's bound or 1e-9, or
+   :data:`_MAX_REFINED` items are refined; the smaller of the two values is kept. For a
+   disc region one round is one vectorized call for the items of every size (each row's
+   polygon built on its own), and the first round also carries the lower bound's inner
+   integrals (redone after the rounds only where the largest term moved): a call's fixed
+   cost (~0.5 ms) dominated when each size had its own.
 
 Truncation
 ----------
@@ -146,7 +149,7 @@ GRID_LOWER_BOUND_METHOD = (
 
 # Refinement of the cheap terms by region integrals: until the cheap rest is at most
 # _REL_TOL of the state's bound or _ABS_TOL, at most _MAX_REFINED cells per state, in at
-# most _PASSES rounds (each round one vectorized call).
+# most _PASSES rounds (each round one vectorized call for a disc region).
 _REL_TOL = 0.01
 _ABS_TOL = 1e-9
 _MAX_REFINED = 48
@@ -407,16 +410,30 @@ def _bounds_of(
     suffix = rev[:-1] - rev[ends[state_o]]
     refined = np.zeros(s, dtype=np.int64)
     total = np.bincount(state_o, weights=value_o, minlength=s)
-    for _ in range(_PASSES):
+    has = np.flatnonzero(np.bincount(state_o, minlength=s) > 0)
+    # The lower bound is the inner region integral of each state's largest term after
+    # refinement; usually the largest cheap one, so it rides along with the first pass's
+    # call (the fixed cost of a call dominates) and is redone below where it moved.
+    guess = order[first[has]] if kind.has_lower else np.zeros(0, dtype=np.int64)
+    q_guess = np.zeros(0)
+    for k in range(_PASSES):
         threshold = np.maximum(_ABS_TOL, _REL_TOL * total)
         need = np.bincount(state_o, weights=suffix > threshold[state_o], minlength=s)
         need = np.minimum(np.maximum(refined, need.astype(np.int64)), _MAX_REFINED)
         todo = np.flatnonzero((rank >= refined[state_o]) & (rank < need[state_o]))
-        if todo.size == 0:
+        low = guess if k == 0 else guess[:0]
+        if todo.size == 0 and low.size == 0:
             break
         idx = order[todo]
-        q_up = _region_mass(offset[idx], half[idx], cov[state[idx]], heading[idx], kind, "upper")
-        value_o[todo] = p[idx] * np.minimum(q[idx], q_up)
+        rows = np.concatenate([idx, low])
+        is_up = np.arange(rows.size) < idx.size
+        q_both = _region_masses(
+            offset[rows], half[rows], cov[state[rows]], heading[rows], kind, is_up
+        )
+        q_guess = q_both[idx.size :] if k == 0 else q_guess
+        if todo.size == 0:
+            break
+        value_o[todo] = p[idx] * np.minimum(q[idx], q_both[: idx.size])
         refined = need
         total = np.bincount(state_o, weights=value_o, minlength=s)
     upper += total
@@ -425,9 +442,12 @@ def _bounds_of(
     # (largest after refinement).
     if kind.has_lower:
         best = np.lexsort((-value_o, state_o))
-        has = np.flatnonzero(np.bincount(state_o, minlength=s) > 0)
         top = order[best[first[has]]]
-        q_lo = _region_mass(offset[top], half[top], cov[state[top]], heading[top], kind, "lower")
+        q_lo = q_guess.copy()
+        moved = np.flatnonzero(top != guess)
+        if moved.size:
+            t = top[moved]
+            q_lo[moved] = _region_mass(offset[t], half[t], cov[state[t]], heading[t], kind, "lower")
         lower[has] = p[top] * q_lo
     return upper, lower
 
@@ -463,7 +483,7 @@ def _nearby_items(
     0 < p < 1. The items are those holding a possibly occupied cell that meets the
     ellipse's bounding box ``mean +- k sqrt(diag cov)`` widened by ``reach`` (and one
     cell for the rounding of the divisions); the cells are read row by row from the
-    sorted list of possibly occupied cells by binary search.
+    sorted list of possibly occupied cells, located by the summed-area table.
 
     Returns
     -------
@@ -485,11 +505,22 @@ def _nearby_items(
     j0 = np.clip(np.floor(lo[:, 1]) - 1, 0, ht).astype(np.int64)
     j1 = np.clip(np.floor(hi[:, 1]) + 2, 0, ht).astype(np.int64)
     occupied = grid._occupied
-    rows = np.where(i1 > i0, np.maximum(j1 - j0, 0), 0)
+    # Only the states whose box holds a possibly occupied cell (the summed-area table's
+    # count of the box) enumerate its rows: usually few of them.
+    sat = grid._occupied_sum
+    inside = sat[j1, i1] - sat[j0, i1] - sat[j1, i0] + sat[j0, i0]
+    rows = np.where((i1 > i0) & (inside > 0), np.maximum(j1 - j0, 0), 0)
     row_state = np.repeat(np.arange(mean.shape[0]), rows)
     row_j = j0[row_state] + np.arange(row_state.size) - np.repeat(np.cumsum(rows) - rows, rows)
-    a = np.searchsorted(occupied, row_j * w + i0[row_state])
-    b = np.searchsorted(occupied, row_j * w + i1[row_state])
+    # Positions in the sorted list of the row's first and one-past-last cells: the number
+    # of listed cells before them, read from the summed-area table (rows above, plus the
+    # row's own cells to the left), as np.searchsorted(occupied, row_j * w + i) would.
+    table = grid._occupied_sum.ravel()  # (height + 1) x (w + 1), int32
+    at = row_j * (w + 1)  # flat index of (row_j, 0)
+    above = table[at + w]
+    ia, ib = at + i0[row_state], at + i1[row_state]
+    a = (above + (table[ia + (w + 1)] - table[ia])).astype(np.int64)
+    b = (above + (table[ib + (w + 1)] - table[ib])).astype(np.int64)
     count = b - a
     state = np.repeat(row_state, count)
     listed = np.repeat(a - (np.cumsum(count) - count), count) + np.arange(state.size)
@@ -589,7 +620,11 @@ def _cheap_bound(
     interval masses (see the module docstring). ``offset`` (P, 2) is mean - centre;
     ``swept`` (S, V, 2), when given, is each state's body-frame footprint polygon."""
     out = np.empty(offset.shape[0])
-    lam, vec = np.linalg.eigh(cov)  # (S, 2), (S, 2, 2): ascending eigenvalues
+    # Eigen-decompositions (ascending) of the states that have pairs only (often few;
+    # LAPACK takes one matrix at a time, so a matrix's result does not depend on the rest).
+    lam, vec = np.zeros((cov.shape[0], 2)), np.zeros((cov.shape[0], 2, 2))
+    used = np.unique(state)
+    lam[used], vec[used] = np.linalg.eigh(cov[used])
     lam = np.maximum(lam, 0.0)
     for start in range(0, offset.shape[0], _CHUNK_PAIRS):
         sl = slice(start, start + _CHUNK_PAIRS)
@@ -629,31 +664,45 @@ def _region_mass(
 ) -> FloatArray:
     """Region integrals (P,) from outside (``side="upper"``) or inside (``"lower"``):
     ``P(x - c in Q)`` with ``x - c ~ N(offset, cov)`` and ``Q`` the region of the item
-    centred at 0, half sides ``half`` (P, 2). One vectorized call per distinct item size
-    (and heading, for a polygon footprint with a known heading)."""
+    centred at 0, half sides ``half`` (P, 2); see :func:`_region_masses`."""
+    upper = np.full(offset.shape[0], side == "upper")
+    return _region_masses(offset, half, cov, heading, kind, upper)
+
+
+def _region_masses(
+    offset: FloatArray,
+    half: FloatArray,
+    cov: FloatArray,
+    heading: FloatArray,
+    kind: _Regions,
+    upper: BoolArray,
+) -> FloatArray:
+    """Region integrals (P,), from outside where ``upper`` (P,) and from inside elsewhere,
+    as :func:`_region_mass`. A disc kind takes one vectorized call for all rows (each
+    row's rounded box built on its own: ``region.p_rounded_boxes_bound``); a polygon
+    footprint one call per side and distinct (item size, heading)."""
     out = np.zeros(offset.shape[0])
     if offset.shape[0] == 0:
         return out
-    body = None
-    if kind.upper is not None:
-        body = kind.upper if side == "upper" else kind.lower
-        keys = np.column_stack([half, heading])
-    else:
-        keys = half
-    values, inverse = np.unique(keys, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    radius = kind.upper_radius if side == "upper" else kind.lower_radius
-    for k, key in enumerate(values):
-        sel = np.flatnonzero(inverse == k)
-        hx, hy = float(key[0]), float(key[1])
-        box = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
-        if body is None:
-            out[sel] = region.p_rounded_polygon_bound(
-                offset[sel], cov[sel], box, radius, side, _SEGMENTS
-            )
+    if kind.upper is None:
+        radius = np.where(upper, kind.upper_radius, kind.lower_radius)
+        sides = np.where(upper, "upper", "lower")
+        return region.p_rounded_boxes_bound(offset, cov, half, radius, sides, _SEGMENTS)
+    for is_up in (True, False):
+        rows = np.flatnonzero(upper == is_up)
+        if rows.size == 0:
             continue
-        c, s = math.cos(float(key[2])), math.sin(float(key[2]))
-        turned = body.vertices @ np.array([[c, s], [-s, c]])  # rows R(theta) v
-        q = region.minkowski_sum(box, -turned)
-        out[sel] = region.p_convex_polygon(offset[sel], cov[sel], q)
+        body = kind.upper if is_up else kind.lower
+        assert body is not None
+        keys = np.column_stack([half[rows], heading[rows]])
+        values, inverse = np.unique(keys, axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        for k, key in enumerate(values):
+            sel = rows[inverse == k]
+            hx, hy = float(key[0]), float(key[1])
+            box = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+            c, s = math.cos(float(key[2])), math.sin(float(key[2]))
+            turned = body.vertices @ np.array([[c, s], [-s, c]])  # rows R(theta) v
+            q = region.minkowski_sum(box, -turned)
+            out[sel] = region.p_convex_polygon(offset[sel], cov[sel], q)
     return out
