@@ -543,25 +543,15 @@ def _rounded_inputs(
 def _rounded_side(
     m: FloatArray, s: FloatArray, v: FloatArray, r: float, n_seg: int, side: str
 ) -> FloatArray:
-    """The lower or upper bound for validated inputs with ``r > 0``.
-
-    The rounding slack of the polygons grows with |mean|; rows are grouped by the binade
-    of their largest |mean| coordinate (at least 2^-30 m) and each group gets the slack
-    of its binade's top, so a row's bound does not depend on the rows beside it."""
-    out = np.empty(m.shape[0])
-    size = float(np.max(np.abs(v)))
-    magnitude = np.max(np.abs(m), axis=1) if m.size else np.zeros(0)
-    binade = np.ceil(np.log2(np.maximum(magnitude, 2.0**-30)))
-    for b in np.unique(binade):
-        rows = np.flatnonzero(binade == b)
-        inner, outer = _disc_polygons(v, r, n_seg, size + 2.0**b)
-        polygon = (
-            _minkowski(v, outer)
-            if side == "upper"
-            else (_minkowski(v, inner) if inner is not None else v)
-        )
-        out[rows] = _p_polygon(m[rows], s[rows], polygon)
-    return out
+    """The lower or upper bound for validated inputs with ``r > 0``. The rounding slack
+    grows with the largest |mean| of the call: a row's last bits may depend on the rows
+    beside it (batches call this per candidate; :func:`p_rounded_boxes_bound` has a slack
+    per row)."""
+    reach = float(np.max(np.abs(v))) + (float(np.max(np.abs(m))) if m.size else 0.0)
+    inner, outer = _disc_polygons(v, r, n_seg, reach)
+    if side == "upper":
+        return _p_polygon(m, s, _minkowski(v, outer))
+    return _p_polygon(m, s, _minkowski(v, inner) if inner is not None else v)
 
 
 def _disc_polygons(
