@@ -99,3 +99,72 @@ def test_the_estimators_and_hunter_are_counted_before_any_work(change, term):
     if "monte_carlo" in body:
         body["monte_carlo"] = {"samples": 1000, "seed": 1}
     assert service.risk(wire.RiskRequest.model_validate(body)).trajectory is not None
+
+
+def test_a_trajectory_estimate_no_sample_resolved_still_reaches_the_true_lower_bound(service):
+    """A point robot (exact Gaussian belief: the analytic bounds are true) whose samples
+    all miss the grid: conditional_qmc's trajectory interval is widened by the grid's
+    rule-of-three share, so it does not end below the true lower bound."""
+    body = {
+        "robot": {
+            "motion": {"model": "point", "dt": 0.1},
+            "belief": {"mean": [0, 0], "cov": [[1e6, 0], [0, 1e6]]},
+            "shape": {"type": "circle", "radius": 0.2},
+        },
+        "controls": [[0, 0]] * 3,
+        "obstacles": [
+            {
+                "id": "o",
+                "shape": {"type": "circle", "radius": 0.3},
+                "mean": [0, 0],
+                "cov": [[1e8, 0], [0, 1e8]],
+            }
+        ],
+        "grids": [
+            {
+                "id": "g",
+                "origin": [-1, -1],
+                "resolution": 0.5,
+                "width": 4,
+                "height": 4,
+                "probabilities": [1.0] * 16,
+            }
+        ],
+        "monte_carlo": {"samples": 1000, "seed": 1, "estimators": ["plain", "conditional_qmc"]},
+    }
+    t = service.risk(wire.RiskRequest.model_validate(body)).trajectory.p_collision
+    (estimate,) = t.estimates
+    assert t.lower_bound is not None and t.lower_bound > 1e-7
+    assert estimate.ci95[1] >= t.lower_bound
+
+
+def test_the_grid_bounds_stop_at_the_deadline():
+    import numpy as np
+
+    from occrisk_service.engine import grid
+    from occrisk_service.engine.deadline import Deadline
+    from occrisk_service.engine.errors import DeadlineExceededError
+    from occrisk_service.engine.shapes import Circle
+
+    g = grid.OccupancyGrid(np.zeros(2), 0.05, 200, 200, np.full(40_000, 0.1))
+    mean = np.full((3, 2), 5.0)
+    cov = np.broadcast_to(np.eye(2), (3, 2, 2))
+    with pytest.raises(DeadlineExceededError):
+        grid.gaussian_risk(g, Circle(0.2), mean, cov, deadline=Deadline.after(-1.0))
+    assert grid.gaussian_risk(g, Circle(0.2), mean, cov).upper_bound.shape == (3,)
+
+
+def test_importance_design_points_are_counted_before_any_work():
+    body = lab_request()
+    body["grids"] = []
+    body["controls"] = [[1.0, 0.0]] * 2000
+    moving = {
+        "type": "constant_velocity",
+        "velocity": {"mean": [0.0, 0.5], "cov": [[0.01, 0], [0, 0.01]]},
+        "process_noise": [[1e-4, 0], [0, 1e-4]],
+    }
+    body["obstacles"] = [dict(body["obstacles"][0], id=f"p{k}", motion=moving) for k in range(8)]
+    body["monte_carlo"] = {"samples": 10, "seed": 1, "estimators": ["importance"]}
+    with pytest.raises(LimitExceededError) as caught:
+        RiskService().risk(wire.RiskRequest.model_validate(body))
+    assert "importance_setup" in str(caught.value)

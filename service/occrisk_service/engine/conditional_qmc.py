@@ -405,6 +405,10 @@ def conditional_qmc(
         value, ci = _student(means[:, k_obs + g], total)
         out_grid.append(Estimate(NAME, value, ci, total, GRID_METHOD.format(**fmt) + interval))
     value, ci = _student(traj_means, total)
+    # An object no sampled pose came near (0 in every scramble and state) adds nothing
+    # to the trajectory's spread; its rule-of-three share widens the interval.
+    unresolved = int(np.sum(np.all(means == 0.0, axis=(0, -1))))
+    ci = np.array([ci[0], min(1.0, float(ci[1]) + unresolved * 3.0 / total)])
     trajectory = Estimate(NAME, value, ci, total, traj_method.format(**fmt) + interval)
     return EstimatorResult(out_obs, out_grid, trajectory)
 

@@ -41,9 +41,18 @@ Terms, for T controls, N Monte Carlo samples, n state components:
   T = 500);
 - ``importance`` runs the plain sampling's work twice over (its draws and weights):
   the sample terms above count each plain run once and each importance run twice;
+  ``importance_setup`` counts its design points, whatever N: the robot's sensitivities
+  by 2 D perturbed simulations of T steps (D ~ n + T (n + 2) noise dimensions), and a
+  moving obstacle's centre map, (T+1) (2T+4) x 2 per moving obstacle (measured 42-70 ns
+  a unit at T = 2000);
+- ``conditional_states`` counts 4 units per object and sample-state, 12 more per moving
+  obstacle (measured: 8 static obstacles 1.6x, 8 moving 4x the 2 units first assumed),
+  and the conditional estimator's exact grid evaluations at every sampled pose enter
+  ``grid_cell_tests`` twice (the states, and the path);
 - the pairwise (Hunter) trajectory bound adds :data:`PAIR_UNITS` analytic units per
   pair of consecutive states and static obstacle (12 polygon integrals of ~25 edges:
-  measured 1-2.6 ms a pair);
+  measured 1-2.6 ms a pair), times the region's edges / 64 when that is above 1 (a
+  64-vertex star obstacle measured 1.7x a circle's);
 - ``filter_states``: closed loop only (robot.feedback), N (T+1) (2 + k + k^2 / 12)
   with k the measurement components of all sensors (2 per landmark): each sampled
   trajectory runs its own EKF (a k x k solve per sample and update). Measured on the
@@ -73,6 +82,7 @@ SECONDS_PER_UNIT: dict[str, float] = {
     "belief_states": 75e-6,  # per state and candidate: propagation, series, bookkeeping
     "filter_states": 0.5e-6,  # measured 0.44-0.5 us (0-8 landmarks, see the docstring)
     "conditional_states": 1e-6,  # fitted to the two measurements in the docstring
+    "importance_setup": 70e-9,  # measured 42-70 ns (T = 2000, 0-8 moving obstacles)
 }
 UNITS: dict[str, str] = {
     "sample_states": "sampled state numbers",
@@ -84,6 +94,7 @@ UNITS: dict[str, str] = {
     "belief_states": "states of the candidates",
     "filter_states": "closed-loop filter units (per sample-state)",
     "conditional_states": "conditional-estimator units (per sample-state)",
+    "importance_setup": "importance design-point units (perturbed simulation steps)",
 }
 #: Disc sides of the polygons that bracket a rounded corner (region.p_rounded_polygon_bounds).
 _ROUNDED_SIDES = 64
@@ -236,8 +247,11 @@ def work_estimate(
     response += 3 * states * objects * sum(e != "plain" for e in estimators)
     if filter_size is not None:  # estimator covariance and spectral radius
         response += states * (state_dim**2 + 1)
-    static = len(obstacle_shapes) - moving_obstacles
     sampled = float(samples) * runs
+    # Hunter's pairs: static obstacles only (moving ones get none; which are moving is
+    # not known here, so the largest are assumed static), weighted by region edges.
+    weights = sorted(max(1.0, _region_edges(robot_shape, o) / 64) for o in obstacle_shapes)
+    pair_weight = sum(weights[moving_obstacles:])
     return WorkEstimate(
         {
             "sample_states": sampled * states * state_dim,
@@ -245,14 +259,21 @@ def work_estimate(
             "fcl_queries": sampled * states * fcl,
             "analytic_evaluations": float(states)
             * sum(_region_edges(robot_shape, o) for o in obstacle_shapes)
-            + (float(steps) * static * PAIR_UNITS if pair_bounds else 0.0),
+            + (float(steps) * PAIR_UNITS * pair_weight if pair_bounds else 0.0),
             "grid_cell_tests": float(cells)
             * states
-            * (grid_mod.GAUSSIAN_DEFAULT_POINTS + sampled)
+            * (grid_mod.GAUSSIAN_DEFAULT_POINTS + sampled + 2.0 * conditional)
             * per_cell,
             "conditional_states": float(conditional)
             * states
-            * (min(states, CONDITIONAL_STEPS + 1) / 2 + 2 * objects),
+            * (min(states, CONDITIONAL_STEPS + 1) / 2 + 4 * objects + 12 * moving_obstacles),
+            "importance_setup": 0.0
+            if "importance" not in estimators
+            else float(states)
+            * (
+                2.0 * (state_dim + steps * (state_dim + 2)) * state_dim
+                + moving_obstacles * (2 * steps + 4) * 2.0
+            ),
             "response_numbers": float(response),
             "belief_states": float(states),
             "filter_states": 0.0

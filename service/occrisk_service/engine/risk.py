@@ -735,7 +735,7 @@ def _grid_analytic(
         for g in grids:
             check_deadline(deadline)
             try:
-                found = grid_mod.gaussian_risk(g.grid, shape, means, covs)
+                found = grid_mod.gaussian_risk(g.grid, shape, means, covs, deadline=deadline)
             except InvalidInputError:
                 # Find the candidate at fault, one by one.
                 for k in group:

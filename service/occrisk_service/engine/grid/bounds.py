@@ -92,6 +92,8 @@ from numpy.typing import ArrayLike
 from scipy import special, stats
 
 from .. import region
+from ..deadline import Deadline
+from ..deadline import check as check_deadline
 from ..shapes import Circle, Polygon, Shape
 from .gaussian import (
     GAUSSIAN_DEFAULT_POINTS,
@@ -163,7 +165,7 @@ _MAX_CONDITION = 1e6
 # Pairs (state, cell) per chunk of the cheap tier, and cells of the truncation boxes of
 # the states handled together (memory bounds).
 _CHUNK_PAIRS = 1 << 19
-_CHUNK_CELLS = 1 << 22
+_CHUNK_CELLS = 1 << 20
 _EPS = float(np.finfo(float).eps)
 
 
@@ -208,6 +210,7 @@ def gaussian_risk(
     n_points: int = GAUSSIAN_DEFAULT_POINTS,
     scrambles: int = GAUSSIAN_DEFAULT_SCRAMBLES,
     seed: int = GAUSSIAN_SOBOL_SEED,
+    deadline: Deadline | None = None,
 ) -> GridGaussianRisk:
     """Estimate, interval and true bounds of the per-state grid collision probability.
 
@@ -229,6 +232,9 @@ def gaussian_risk(
     seed : int
         Root seed of the scrambles (default :data:`grid.GAUSSIAN_SOBOL_SEED`: the
         numbers of :func:`grid.p_collision_gaussian`).
+    deadline : Deadline, optional
+        Checked between groups of states of the bounds (DeadlineExceededError): their
+        work grows with the cells a belief can reach, which only the belief tells.
 
     Returns
     -------
@@ -246,7 +252,7 @@ def gaussian_risk(
     fp, pose_mean, sigma, d = _gaussian_inputs(grid, shape, mean, cov, heading)
     per, r = _check_points(n_points, scrambles)
     est, se = _rqmc(grid, fp, pose_mean, sigma, d, per, r, int(seed))
-    upper, lower = _bounds(grid, shape, fp, pose_mean, sigma, d)
+    upper, lower = _bounds(grid, shape, fp, pose_mean, sigma, d, deadline)
     t_crit = float(stats.t.ppf(0.975, r - 1)) if r > 1 else math.inf
     with np.errstate(invalid="ignore"):
         half = np.where(se > 0, t_crit * se, 0.0)
@@ -321,6 +327,7 @@ def _bounds(
     pose_mean: FloatArray,
     sigma: FloatArray,
     d: int,
+    deadline: Deadline | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """(upper, lower) (N,) for validated grid-frame inputs."""
     n = pose_mean.shape[0]
@@ -346,6 +353,7 @@ def _bounds(
     for (sel, kind), turns in zip(groups, (False, True), strict=True):
         states = np.flatnonzero(sel)
         for chunk in _state_chunks(grid, max(fp.reach, kind.upper_radius), pos_cov[states]):
+            check_deadline(deadline)
             ts = states[chunk]
             upper[ts], lower[ts] = _bounds_of(
                 grid, fp, kind, pose_mean[ts], pos_cov[ts], heading_sd[ts] if turns else None
