@@ -141,6 +141,8 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 NAME = "conditional_qmc"
+#: Fewest samples an interval can be made from: two scrambles of two points.
+MIN_SAMPLES = 4
 #: Independent scrambles (the interval has SCRAMBLES - 1 degrees of freedom).
 SCRAMBLES = 16
 #: Inner centre points per trajectory and obstacle (a power of two: a Sobol net).
@@ -275,7 +277,7 @@ def conditional_qmc(
     DeadlineExceededError
         When ``deadline`` passes.
     """
-    u_all = estimator_inputs(model, controls, samples, 4)
+    u_all = estimator_inputs(model, controls, samples, MIN_SAMPLES, seed)
     if scrambles < 2:
         raise InvalidInputError("scrambles must be >= 2", ("scrambles",))
     if inner_points < 1 or inner_points & (inner_points - 1):

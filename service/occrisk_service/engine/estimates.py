@@ -67,15 +67,16 @@ class EstimatorResult:
 
 
 def estimator_inputs(
-    model: MotionModel, controls: ArrayLike, samples: object, least: int
+    model: MotionModel, controls: ArrayLike, samples: object, least: int, seed: object
 ) -> FloatArray:
-    """An estimator's controls (T, m) as floats, after checking them and ``samples``
-    (an integer >= ``least``).
+    """An estimator's controls (T, m) as floats, after checking them, ``samples`` (an
+    integer >= ``least``) and ``seed`` (an integer in [0, 2**63), as :class:`streams.
+    Streams` takes it).
 
     Raises
     ------
     InvalidInputError
-        ``("controls",)`` or ``("samples",)``.
+        ``("controls",)``, ``("samples",)`` or ``("seed",)``.
     """
     u_all = np.asarray(controls, dtype=float)
     if u_all.ndim != 2 or u_all.shape[1] != model.n_control:
@@ -84,6 +85,8 @@ def estimator_inputs(
         )
     if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < least:
         raise InvalidInputError(f"samples must be an integer >= {least}", ("samples",))
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**63:
+        raise InvalidInputError("seed must be an integer in [0, 2**63)", ("seed",))
     return u_all
 
 

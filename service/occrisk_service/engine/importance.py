@@ -466,9 +466,7 @@ def _check_inputs(
     defensive: float,
     uniform: float,
 ) -> FloatArray:
-    u_all = estimator_inputs(model, controls, samples, 1)
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**63:
-        raise InvalidInputError("seed must be an integer in [0, 2**63)", ("seed",))
+    u_all = estimator_inputs(model, controls, samples, 1, seed)
     if not 0.0 < defensive <= 1.0:
         raise InvalidInputError("defensive must be in (0, 1]", ("defensive",))
     if not 0.0 <= uniform <= 1.0:

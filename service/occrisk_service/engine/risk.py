@@ -25,6 +25,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import grid as grid_mod
+from .conditional_qmc import MIN_SAMPLES as CONDITIONAL_MIN_SAMPLES
+from .conditional_qmc import conditional_qmc
 from .deadline import Deadline
 from .deadline import check as check_deadline
 from .errors import InvalidInputError
@@ -32,6 +34,7 @@ from .estimates import Estimate, EstimatorResult
 from .feedback import ClosedLoopBelief, Feedback, RangeBearingMeasurement, closed_loop_belief
 from .gaussian import covariance_factor
 from .geometry import PosedRobot, sampled_collisions_counted
+from .importance import importance
 from .intervals import clopper_pearson_upper, wilson_interval
 from .motion import MotionModel
 from .moving import MOVING_NOTE, MotionNormals, check_horizon, needs_normals, sample_centres
@@ -77,6 +80,11 @@ MAX_LOWER_BOUND_METHOD = (
     "largest single exact per-step probability or per-step lower bound over states and "
     "objects (a grid's by its true lower bound)"
 )
+#: The estimators besides plain sampling, by name (each open loop, per candidate).
+_OTHER_ESTIMATORS: dict[str, Callable[..., EstimatorResult]] = {
+    "conditional_qmc": conditional_qmc,
+    "importance": importance,
+}
 #: The analytic trajectory upper bounds: the union bound, Hunter's bound.
 TRAJECTORY_BOUNDS = ("union", "hunter")
 #: Pairs of consecutive states whose smallest per-state terms add up to at most this
@@ -117,9 +125,7 @@ class Sensor:
 
 #: Monte Carlo estimators: plain sampling (the estimate of record) and the variance
 #: reduced ones of :mod:`conditional_qmc` and :mod:`importance`.
-ESTIMATORS = ("plain", "conditional_qmc", "importance")
-#: Fewest samples conditional_qmc can make an interval from.
-CONDITIONAL_MIN_SAMPLES = 4
+ESTIMATORS = ("plain", *_OTHER_ESTIMATORS)
 
 
 @dataclass(frozen=True)
@@ -674,13 +680,6 @@ def _other_estimators(
     if not names:
         return out
     assert options is not None
-    from .conditional_qmc import conditional_qmc
-    from .importance import importance
-
-    run: dict[str, Callable[..., EstimatorResult]] = {
-        "conditional_qmc": conditional_qmc,
-        "importance": importance,
-    }
     grids = [(g.id, g.grid) for g in world.grids]
     for k, c in enumerate(candidates):
         with _of_candidate(k):
@@ -693,7 +692,7 @@ def _other_estimators(
             for name in names:
                 check_deadline(deadline)
                 try:
-                    found = run[name](
+                    found = _OTHER_ESTIMATORS[name](
                         c.robot.model,
                         c.robot.uncertainty,
                         c.robot.shape,
@@ -876,9 +875,9 @@ def _report(
     # Obstacles first: the pair terms line up with them (grids have none).
     terms = [a.value for _, _, a in obstacle_analytic] + [g.upper_bound for g in grid_analytic]
     union = float(min(1.0, sum(float(np.sum(t)) for t in terms))) if terms else 0.0
+    # Hunter's bound is the union bound less the pair terms: never above it.
     upper = hunter_upper_bound(terms, pairs) if terms else 0.0
     hunter = upper < union
-    upper = min(upper, union)
     lower_terms = [a.value for _, _, a in obstacle_analytic if a.kind == "exact"]
     lower_terms += [a.lower_bound for _, _, a in obstacle_analytic if a.lower_bound is not None]
     lower_terms += [g.lower_bound for g in grid_analytic]

@@ -10,6 +10,7 @@ import numpy as np
 from occrisk import wire
 
 from ..engine import risk
+from ..engine.estimates import Estimate
 
 
 def _list(a: np.ndarray | None) -> list | None:
@@ -52,17 +53,20 @@ def _p_collision(s: risk.CollisionSeries) -> wire.PCollision:
         analytic_bound_method=s.analytic_bound_method,
         monte_carlo=_list(s.monte_carlo),
         monte_carlo_ci95=_list(s.monte_carlo_ci95),
-        estimates=[
-            wire.StateEstimate(
-                name=e.name,
-                value=e.value.tolist(),
-                ci95=e.ci95.tolist(),
-                samples=e.samples,
-                method=e.method,
-                effective_samples=e.effective_samples,
-            )
-            for e in s.estimates
-        ],
+        estimates=[wire.StateEstimate(**_estimate_fields(e)) for e in s.estimates],
+    )
+
+
+def _estimate_fields(e: Estimate) -> dict[str, Any]:
+    """An estimator's answer as wire fields: per state (value (T+1,) and ci95 (T+1, 2)
+    become lists) or for the trajectory (a 0-d value a float, ci95 a pair)."""
+    return dict(
+        name=e.name,
+        value=np.asarray(e.value, dtype=float).tolist(),
+        ci95=np.asarray(e.ci95, dtype=float).tolist(),
+        samples=e.samples,
+        method=e.method,
+        effective_samples=e.effective_samples,
     )
 
 
@@ -140,17 +144,7 @@ def _trajectory(t: risk.TrajectoryRisk) -> wire.TrajectoryRisk:
                 source=t.decision.source,
                 method=t.decision.method,
             ),
-            estimates=[
-                wire.TrajectoryEstimate(
-                    name=e.name,
-                    value=float(e.value),
-                    ci95=[float(v) for v in e.ci95],
-                    samples=e.samples,
-                    method=e.method,
-                    effective_samples=e.effective_samples,
-                )
-                for e in t.estimates
-            ],
+            estimates=[wire.TrajectoryEstimate(**_estimate_fields(e)) for e in t.estimates],
         )
     )
 
