@@ -926,3 +926,29 @@ def test_from_ros_takes_the_origin_yaw() -> None:
     g = OccupancyGrid.from_ros([1.0, 2.0], 0.5, 2, 1, [0, 100], unknown_prior=0.5, yaw=0.25)
     assert g.yaw == 0.25 and g.possibly_occupied
     assert not OccupancyGrid(np.zeros(2), 1.0, 2, 1, np.zeros(2)).possibly_occupied
+
+
+# --------------------------------------------------------------------------- occupied blocks
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(1, 9),
+    st.integers(1, 9),
+    st.lists(st.sampled_from([0.0, 0.0, 0.0, 0.2, 0.5, 0.97, 1.0]), min_size=81, max_size=81),
+)
+def test_occupied_blocks_tile_the_possibly_occupied_cells(
+    width: int, height: int, values: list[float]
+) -> None:
+    """The blocks are disjoint, cover exactly the cells with p > 0, and each block's
+    p_any is 1 - prod (1 - p) over its cells (never below it)."""
+    p = np.array(values[: width * height]).reshape(height, width)
+    grid = OccupancyGrid(np.zeros(2), 0.1, width, height, p)
+    blocks, p_any = grid.occupied_blocks
+    count = np.zeros((height, width), dtype=int)
+    for (i0, j0, i1, j1), value in zip(blocks, p_any, strict=True):
+        assert i0 < i1 and j0 < j1
+        count[j0:j1, i0:i1] += 1
+        exact = 1.0 - np.prod(1.0 - p[j0:j1, i0:i1])
+        assert exact <= value <= exact + 1e-10
+    np.testing.assert_array_equal(count, (p > 0).astype(int))

@@ -5,13 +5,18 @@ the pair probability, brute-force simulation of linear models and finite differe
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.special import roots_legendre
 
 from occrisk_service.engine import trajectory_bound as tb
 from occrisk_service.engine.disc import p_disc
 from occrisk_service.engine.errors import InvalidInputError
+from occrisk_service.engine.grid import OccupancyGrid, gaussian_bounds, p_collision_given_path
 from occrisk_service.engine.motion import LinearModel, PointModel, Unicycle
 from occrisk_service.engine.moving import constant_velocity
 from occrisk_service.engine.obstacles import Obstacle
@@ -466,3 +471,131 @@ def test_vectorized_clip_equals_the_textbook_clip():
     got = np.where(ok, np.abs(tb._area(v)), 0.0)
     np.testing.assert_allclose(got, areas, atol=1e-12)
     assert np.count_nonzero(areas > 0.1) > rows // 4 and np.count_nonzero(~ok) > 5
+
+
+# --------------------------------------------------------------------------- grid chains
+
+
+def _grid_world(rng, yaw):
+    """A 16 x 12 grid at 0.1 m: a shelf of uncertain cells, a certain block, a few
+    scattered cells; rotated by ``yaw`` about its origin."""
+    p = np.zeros((12, 16))
+    p[9:11, 2:14] = rng.uniform(0.3, 0.9)
+    p[3:5, 6:9] = 1.0
+    scatter = rng.random(p.shape) < 0.01
+    p[scatter] = rng.uniform(0.05, 0.3, int(scatter.sum()))
+    return OccupancyGrid(np.array([-0.8, -0.6]), 0.1, 16, 12, p, yaw)
+
+
+def _grid_pass(rng, steps=16):
+    """A point robot crossing the grid's area left to right (linear: the belief is
+    exact)."""
+    model = PointModel(dt=0.1)
+    unc = uncertainty(
+        2,
+        2,
+        mean0=np.array([-0.9, rng.uniform(0.05, 0.15)]),
+        cov0=np.diag(rng.uniform(0.001, 0.01, 2)),
+        process_noise=np.diag(rng.uniform(1e-4, 1e-3, 2)),
+    )
+    controls = np.column_stack([np.full(steps, 1.2), rng.normal(0.0, 0.15, steps)])
+    return model, unc, controls
+
+
+def _grid_trajectory_mc(model, unc, controls, grid, shape, count, rng):
+    """Mean and standard error of P(collision | path) (exact per path, cells drawn
+    once: ``p_collision_given_path``) over simulated whole trajectories."""
+    x = rng.multivariate_normal(unc.mean0, unc.cov0, size=count)
+    path = [x]
+    for u in controls:
+        x = x + model.dt * u + rng.multivariate_normal(np.zeros(2), unc.process_noise, size=count)
+        path.append(x)
+    p = p_collision_given_path(grid, shape, np.stack(path, axis=1))
+    return float(p.mean()), float(p.std() / np.sqrt(count))
+
+
+ROBOTS = {"circle": Circle(0.08), "rectangle": rectangle(0.2, 0.1, 0.4)}
+
+
+@pytest.mark.parametrize("robot", list(ROBOTS))
+@pytest.mark.parametrize("seed", range(3))
+def test_grid_chain_bound_is_above_whole_trajectory_monte_carlo(seed, robot):
+    """Linear model: the grid's chain bound >= the exact-per-path Monte Carlo of the
+    whole trajectory (4.5 SE), for a circle and a (non-turning) rectangle robot on a
+    rotated grid."""
+    rng = np.random.default_rng(300 + seed)
+    grid = _grid_world(rng, yaw=rng.uniform(-0.15, 0.15))
+    model, unc, controls = _grid_pass(rng)
+    shape = ROBOTS[robot]
+    belief = propagate(model, unc, controls)
+    (bound,) = tb.grid_chain_bounds(grid, shape, [belief], robot_turns=False)
+    p, se = _grid_trajectory_mc(model, unc, controls, grid, shape, 20_000, rng)
+    assert bound >= p - 4.5 * se, (bound, p, se)
+    assert 0.0 <= bound <= 1.0
+
+
+def test_grid_chain_bound_of_a_pass_along_a_wall_is_within_one_and_a_half():
+    """A straight pass along a wall of certain cells, close enough to touch it now and
+    then: the chain counts the wall once (the per-state bounds' sum is many times the
+    Monte Carlo value, as the union bound of a single obstacle would be)."""
+    p = np.zeros((10, 60))
+    p[6:8, :] = 1.0
+    grid = OccupancyGrid(np.array([-3.0, -0.5]), 0.1, 60, 10, p)
+    model = PointModel(dt=0.1)
+    unc = uncertainty(
+        2, 2, mean0=np.array([-2.5, 0.0]), cov0=0.004 * np.eye(2), process_noise=2e-4 * np.eye(2)
+    )
+    controls = np.tile([1.0, 0.0], (40, 1))
+    shape = Circle(0.15)
+    belief = propagate(model, unc, controls)
+    (bound,) = tb.grid_chain_bounds(grid, shape, [belief], robot_turns=False)
+    p_mc, se = _grid_trajectory_mc(
+        model, unc, controls, grid, shape, 40_000, np.random.default_rng(9)
+    )
+    per_state = gaussian_bounds(grid, shape, belief.position_mean, belief.position_cov)[0]
+    assert p_mc - 4.5 * se <= bound <= 1.5 * (p_mc - 4.5 * se), (bound, p_mc, se)
+    assert per_state.sum() > 4.0 * p_mc, (per_state.sum(), p_mc)
+
+
+@settings(max_examples=6, deadline=None)
+@given(st.floats(-math.pi, math.pi), st.floats(-2.0, 2.0), st.floats(-2.0, 2.0))
+def test_grid_chain_bound_is_invariant_under_rigid_motion(angle, dx, dy):
+    """Moving the grid and the robot's belief by the same rotation and translation leaves
+    the bound unchanged (to rounding)."""
+    rng = np.random.default_rng(7)
+    grid = _grid_world(rng, yaw=0.2)
+    model, unc, controls = _grid_pass(rng)
+    shape = Circle(0.12)
+    r = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+    shift = np.array([dx, dy])
+    moved_grid = OccupancyGrid(
+        r @ grid.origin + shift,
+        grid.resolution,
+        grid.width,
+        grid.height,
+        grid.probabilities,
+        grid.yaw + angle,
+    )
+    moved_unc = uncertainty(
+        2,
+        2,
+        mean0=r @ unc.mean0 + shift,
+        cov0=r @ unc.cov0 @ r.T,
+        process_noise=r @ unc.process_noise @ r.T,
+    )
+    before = tb.grid_chain_bounds(grid, shape, [propagate(model, unc, controls)], robot_turns=False)
+    after = tb.grid_chain_bounds(
+        moved_grid, shape, [propagate(model, moved_unc, controls @ r.T)], robot_turns=False
+    )
+    assert after[0] == pytest.approx(before[0], rel=1e-6, abs=1e-12)
+
+
+def test_grid_chain_bounds_of_a_batch_equal_each_alone():
+    rng = np.random.default_rng(11)
+    grid = _grid_world(rng, yaw=0.3)
+    beliefs = [propagate(*_grid_pass(rng)) for _ in range(3)]
+    together = tb.grid_chain_bounds(grid, Circle(0.12), beliefs, robot_turns=False)
+    alone = [tb.grid_chain_bounds(grid, Circle(0.12), [b], robot_turns=False)[0] for b in beliefs]
+    assert together == alone
+    empty = OccupancyGrid(np.zeros(2), 0.1, 4, 4, np.zeros(16))
+    assert tb.grid_chain_bounds(empty, Circle(0.12), beliefs, robot_turns=False) == [0.0] * 3

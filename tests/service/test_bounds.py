@@ -39,6 +39,26 @@ def test_hunter_is_asked_for_and_never_above_the_union_bound(service):
     assert hunter.monte_carlo == union.monte_carlo  # nothing else changes
 
 
+@pytest.mark.parametrize("name", ["lesson_lab", "corridor"])
+def test_hunter_with_grids_is_within_one_and_a_half_of_monte_carlo(service, name):
+    """The issue's target on the examples with grids. The lab (two obstacles and a map):
+    measured 0.70 against 0.49 by Monte Carlo (the union bound: 1.0, its grid alone
+    summing to 1.27); the corridor (a turning rectangle between walls, whose per-state
+    regions use its bounding disc): 1.0 against 0.83. Both models are nonlinear, so the
+    bound is that of the linearized belief; 20,000 samples put the Monte Carlo value
+    within 4.5 SE."""
+    body = example(name)
+    body["trajectory_bound"] = "hunter"
+    body["monte_carlo"] = {"samples": 20_000, "seed": 4}
+    found = service.risk(wire.RiskRequest.model_validate(body)).trajectory.p_collision
+    p = found.monte_carlo
+    se = (p * (1.0 - p) / 20_000) ** 0.5
+    assert p - 4.5 * se <= found.upper_bound <= 1.5 * (p - 4.5 * se), (found.upper_bound, p)
+    if name == "lesson_lab":
+        assert found.upper_bound_method.startswith("Hunter bound")
+        assert found.upper_bound < 0.75
+
+
 def test_a_batch_candidate_gets_the_hunter_bound_it_gets_alone(service):
     body = example("safe_pass")
     body["trajectory_bound"] = "hunter"

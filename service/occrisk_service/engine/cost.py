@@ -52,7 +52,10 @@ Terms, for T controls, N Monte Carlo samples, n state components:
 - the pairwise (Hunter) trajectory bound adds :data:`PAIR_UNITS` analytic units per
   pair of consecutive states and static obstacle (12 polygon integrals of ~25 edges:
   measured 1-2.6 ms a pair), times the region's edges / 64 when that is above 1 (a
-  64-vertex star obstacle measured 1.7x a circle's);
+  64-vertex star obstacle measured 1.7x a circle's), and for each grid
+  ``trajectory_bound.GRID_CHAIN_PAIRS_PER_STEP`` pairs per step (its chains' cap; their
+  per-state upper bounds follow the rectangles near the belief, like the grid bounds,
+  and are stopped by the deadline);
 - ``filter_states``: closed loop only (robot.feedback), N (T+1) (2 + k + k^2 / 12)
   with k the measurement components of all sensors (2 per landmark): each sampled
   trajectory runs its own EKF (a k x k solve per sample and update). Measured on the
@@ -68,6 +71,7 @@ from dataclasses import dataclass, field
 from . import grid as grid_mod
 from .geometry import part_plan
 from .shapes import Circle, Shape
+from .trajectory_bound import GRID_CHAIN_PAIRS_PER_STEP
 
 #: Seconds per unit of each term, from ``bench/cost_model.py`` on the reference machine
 #: (CPU time; between the median and the largest measured case, so that the estimate
@@ -252,6 +256,8 @@ def work_estimate(
     # not known here, so the largest are assumed static), weighted by region edges.
     weights = sorted(max(1.0, _region_edges(robot_shape, o) / 64) for o in obstacle_shapes)
     pair_weight = sum(weights[moving_obstacles:])
+    # A grid's chains integrate at most GRID_CHAIN_PAIRS_PER_STEP pairs per step.
+    grid_pairs = float(GRID_CHAIN_PAIRS_PER_STEP * len(grid_list))
     return WorkEstimate(
         {
             "sample_states": sampled * states * state_dim,
@@ -259,7 +265,7 @@ def work_estimate(
             "fcl_queries": sampled * states * fcl,
             "analytic_evaluations": float(states)
             * sum(_region_edges(robot_shape, o) for o in obstacle_shapes)
-            + (float(steps) * PAIR_UNITS * pair_weight if pair_bounds else 0.0),
+            + (float(steps) * PAIR_UNITS * (pair_weight + grid_pairs) if pair_bounds else 0.0),
             "grid_cell_tests": float(cells)
             * states
             * (grid_mod.GAUSSIAN_DEFAULT_POINTS + sampled + 2.0 * conditional)

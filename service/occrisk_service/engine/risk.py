@@ -56,7 +56,13 @@ from .sampling import (
 from .sensors import RangeBearingSensor, range_bearing
 from .shapes import Circle, Shape
 from .streams import BLOCK_SAMPLES, OBSTACLE, OBSTACLE_STEPS, OBSTACLE_VELOCITY, Streams
-from .trajectory_bound import HUNTER_METHOD, hunter_upper_bound, pair_case, pair_lower_bounds
+from .trajectory_bound import (
+    HUNTER_METHOD,
+    grid_chain_bounds,
+    hunter_upper_bound,
+    pair_case,
+    pair_lower_bounds,
+)
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -651,8 +657,10 @@ def _assess_all(
     grid_analytic = _grid_analytic(candidates, predictions, world.grids, deadline)
     check_deadline(deadline)
     pairs: list[list[FloatArray]] = [[] for _ in candidates]
+    grid_chains: list[list[float]] = [[] for _ in candidates]
     if trajectory_bound == "hunter":
         pairs = _pair_terms(candidates, predictions, world, obstacle_analytic)
+        grid_chains = _grid_chain_terms(candidates, predictions, world.grids, deadline)
     sampled: list[_Sampled | None] = [None] * len(candidates)
     if monte_carlo is not None and "plain" in monte_carlo.estimators:
         sampled = list(
@@ -662,7 +670,14 @@ def _assess_all(
     return [
         _report(world, monte_carlo, *parts)
         for parts in zip(
-            predictions, obstacle_analytic, grid_analytic, pairs, sampled, others, strict=True
+            predictions,
+            obstacle_analytic,
+            grid_analytic,
+            pairs,
+            grid_chains,
+            sampled,
+            others,
+            strict=True,
         )
     ]
 
@@ -787,6 +802,34 @@ def _pair_terms(
     return pair_lower_bounds(cases, upper_terms=uppers, skip_fraction=PAIR_SKIP_FRACTION)
 
 
+def _grid_chain_terms(
+    candidates: Sequence[Candidate],
+    predictions: Sequence[PropagationReport],
+    grids: Sequence[Grid],
+    deadline: Deadline | None,
+) -> list[list[float]]:
+    """Each grid's chain bound on P(collision with it at some state) for every candidate
+    (:func:`trajectory_bound.grid_chain_bounds`, one call per grid and robot shape)."""
+    out: list[list[float]] = [[0.0] * len(grids) for _ in candidates]
+    keys = [(id(c.robot.shape), c.robot.model.heading_index is not None) for c in candidates]
+    for group in _groups(keys):
+        robot = candidates[group[0]].robot
+        beliefs = [predictions[k].belief for k in group]
+        for j, g in enumerate(grids):
+            check_deadline(deadline)
+            found = grid_chain_bounds(
+                g.grid,
+                robot.shape,
+                beliefs,
+                robot_turns=robot.model.heading_index is not None,
+                skip_fraction=PAIR_SKIP_FRACTION,
+                deadline=deadline,
+            )
+            for k, value in zip(group, found, strict=True):
+                out[k][j] = value
+    return out
+
+
 def _predict_all(
     candidates: Sequence[Candidate], sensors: Sequence[Sensor]
 ) -> list[PropagationReport]:
@@ -866,17 +909,23 @@ def _report(
     obstacle_analytic: list[_ObstacleAnalytic],
     grid_analytic: list[grid_mod.GridGaussianRisk],
     pairs: list[FloatArray],
+    grid_chains: list[float],
     sampled: _Sampled | None,
     others: list[EstimatorResult],
 ) -> RiskReport:
     """One candidate's report from its analytic and Monte Carlo results."""
     obstacles, grids = world.obstacles, world.grids
     belief = prediction.belief
-    # Obstacles first: the pair terms line up with them (grids have none).
-    terms = [a.value for _, _, a in obstacle_analytic] + [g.upper_bound for g in grid_analytic]
+    obstacle_terms = [a.value for _, _, a in obstacle_analytic]
+    grid_sums = [float(np.sum(g.upper_bound)) for g in grid_analytic]
+    terms = obstacle_terms + [g.upper_bound for g in grid_analytic]
     union = float(min(1.0, sum(float(np.sum(t)) for t in terms))) if terms else 0.0
-    # Hunter's bound is the union bound less the pair terms: never above it.
-    upper = hunter_upper_bound(terms, pairs) if terms else 0.0
+    upper = union
+    if grid_chains or any(p is not None and np.any(p > 0) for p in pairs):
+        # Hunter's bound over the obstacles' chains, and each grid by the smaller of its
+        # summed per-state bounds and its chains: never above the union bound.
+        grid_part = sum(min(s, c) for s, c in zip(grid_sums, grid_chains, strict=True))
+        upper = min(union, hunter_upper_bound(obstacle_terms, pairs) + grid_part, 1.0)
     hunter = upper < union
     lower_terms = [a.value for _, _, a in obstacle_analytic if a.kind == "exact"]
     lower_terms += [a.lower_bound for _, _, a in obstacle_analytic if a.lower_bound is not None]

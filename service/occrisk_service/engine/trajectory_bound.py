@@ -51,6 +51,21 @@ probabilities). Rings and sectors then follow where the residual actually goes: 
 the lesson lab's two obstacles the Hunter bound is 0.367 with 4 rings, 0.292 with 3
 rings x 4 sectors (the default), 0.273 with 20 cells, against 0.20 by Monte Carlo.
 
+Grids
+-----
+A grid's cells are drawn once, independently of the robot. Split its possibly occupied
+cells into disjoint rectangles B (runs of a row extended over the rows with the same
+run); a collision with a cell of B needs some cell of B occupied (probability pi_B) and
+the footprint meeting B, a certain static rectangle, so (:func:`grid_chain_bounds`)
+
+    P(collision with the grid) <= sum_B pi_B min(1, sum_t U_{B,t} - sum_t L_{B,t}),
+
+with the per-state upper bounds U of the rectangle's region and the pair lower bounds
+L above. A wall passed over many states then counts once instead of at every state,
+and so does a block of uncertain cells met by several of its cells at once (pi_B, not
+the sum of its cells' p): on the lesson lab the grid's bound is 0.403 against 0.39 by
+Monte Carlo (its summed per-state upper bounds: 1.27).
+
 Floating error: K is shrunk towards its centroid by a relative 1e-9; the half-planes
 are tightened by 64 eps_mach (cond(S_t) |A| rho + |m_{t+1}| + |A| |m_t| + rho) (rho the
 reach of K from m_t) for the rounding of A and wbar; S_w is deflated by delta =
@@ -73,21 +88,28 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import region
+from .deadline import Deadline
+from .deadline import check as check_deadline
 from .errors import InvalidInputError
+from .grid import OccupancyGrid
 from .obstacles import Obstacle
 from .propagation import Belief
 from .region import _p_polygon_rows, minkowski_sum
-from .shapes import Circle, Shape, inscribed_radius
+from .shapes import Circle, Shape, inscribed_radius, rectangle
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 
 __all__ = [
     "FAST",
+    "GRID_CHAIN_PAIRS_PER_STEP",
+    "GRID_CHAIN_SIGMAS",
     "HUNTER_METHOD",
     "PAIR_LOWER_BOUND_ERROR",
     "TIGHT",
     "PairCase",
+    "grid_chain_bounds",
     "hunter_upper_bound",
     "inner_collision_polygon",
     "inner_disc_radius",
@@ -104,9 +126,12 @@ HUNTER_METHOD = (
     "Gaussian residual is independent of r_t), splits the residual's plane into cells and "
     "integrates r_t exactly over the part of a polygon inside the collision region that "
     "keeps r_t+1 inside it for every residual of the cell; a bound for the Gaussian "
-    "belief (exact for linear models, linearized otherwise); moving obstacles, grids "
-    "(their per-state upper bounds) and rank-deficient relative covariances enter "
-    "without pair terms"
+    "belief (exact for linear models, linearized otherwise); each grid enters by the "
+    "smaller of its summed per-state upper bounds and its chains: over the disjoint "
+    "rectangles of its possibly occupied cells, the sum of P(some cell of the rectangle "
+    "is occupied) times Hunter's bound on the footprint meeting that (certain) "
+    "rectangle, plus the position's mass outside 8-sigma boxes; moving obstacles and "
+    "rank-deficient relative covariances enter without pair terms"
 )
 
 #: Absolute floating allowance subtracted from every pair lower bound.
@@ -252,6 +277,7 @@ def pair_lower_bounds(
     *,
     upper_terms: Sequence[Sequence[FloatArray]] | None = None,
     skip_fraction: float = 0.0,
+    max_pairs: int | Sequence[int] | None = None,
     eps: Sequence[float] = DEFAULT_EPS,
     sectors: int = DEFAULT_SECTORS,
     segments: int = DEFAULT_SEGMENTS,
@@ -273,6 +299,9 @@ def pair_lower_bounds(
         whose sum is at most ``skip_fraction`` times the case's sum of U are not
         integrated (L = 0): Hunter's bound rises by at most that fraction of the union
         bound, and the work goes to the pairs that matter.
+    max_pairs : int or sequence of int (per case), optional
+        With ``upper_terms``: per case, at most this many pairs are integrated, those
+        of the largest min(U_t, U_{t+1}) (the others get L = 0): a cap on the work.
     eps : sequence of float
         Ring radii eps_1 < ... of the cells in the whitened residual's plane (standard
         deviations); the last bounds the residual (mass exp(-eps^2 / 2) beyond it is
@@ -308,6 +337,17 @@ def pair_lower_bounds(
         raise InvalidInputError(f"sectors must be an integer >= 1, got {sectors}", ("sectors",))
     if not (0.0 <= skip_fraction < 1.0):
         raise InvalidInputError("skip_fraction must be in [0, 1)", ("skip_fraction",))
+    caps = (
+        [max_pairs] * len(cases)
+        if max_pairs is None or isinstance(max_pairs, int)
+        else list(max_pairs)
+    )
+    if len(caps) != len(cases) or not all(
+        c is None or (isinstance(c, int) and c >= 0) for c in caps
+    ):
+        raise InvalidInputError(
+            "max_pairs must be an integer >= 0, or one per case", ("max_pairs",)
+        )
     out: list[list[FloatArray]] = []
     # Per selected pair: (i, k, t) and its moments; polygon rows or disc radii.
     parts: list[tuple[int, int, IntArray, FloatArray, FloatArray, FloatArray, float]] = []
@@ -360,6 +400,9 @@ def pair_lower_bounds(
             skip = np.zeros(w_all.size, dtype=bool)
             skip[order] = np.cumsum(w_all[order]) <= skip_fraction * total_u
             skip |= w_all <= 0.0  # a pair with a state of probability 0
+            cap = caps[i]
+            if cap is not None and np.count_nonzero(~skip) > cap:
+                skip[order[: w_all.size - cap]] = True  # all but the largest
             ends = np.cumsum([t.size for _, t, *_ in chosen])[:-1]
             chosen = [
                 (k, t[~sk], m, s, c, radius)
@@ -492,6 +535,177 @@ def hunter_upper_bound(
             )
         total -= float(np.sum(np.clip(np.minimum(lo, np.minimum(u[:-1], u[1:])), 0.0, None)))
     return float(min(1.0, max(0.0, total)))
+
+
+# --------------------------------------------------------------------------- grids
+
+#: A state's position box for the grid chains: mean +- this many standard deviations per
+#: axis; a position outside has probability at most 2 erfc(k / sqrt 2) = 2.5e-15.
+GRID_CHAIN_SIGMAS = 8.0
+#: Pair terms integrated per belief and grid, per step (those of the largest weight; the
+#: rest get none): the cost model counts this many.
+GRID_CHAIN_PAIRS_PER_STEP = 2
+
+
+def grid_chain_bounds(
+    grid: OccupancyGrid,
+    robot_shape: Shape,
+    beliefs: Sequence[Belief],
+    *,
+    robot_turns: bool,
+    skip_fraction: float = 0.0,
+    deadline: Deadline | None = None,
+) -> list[float]:
+    """Upper bounds on P(collision with the grid at some state) of each belief.
+
+    The possibly occupied cells are split into disjoint rectangles B
+    (:attr:`OccupancyGrid.occupied_blocks`), each with ``pi_B = P(some cell of B is
+    occupied)``. The cells are drawn once and independently of the robot, and meeting a
+    cell of B is meeting B, so with E_B = "some cell of B occupied" and M_{B,t} = "the
+    footprint meets B at state t",
+
+        P(collision at some t) <= sum_B pi_B P(U_t M_{B,t})
+                               <= sum_B pi_B min(1, sum_t U_{B,t} - sum_t L_{B,t}),
+
+    Hunter's bound per rectangle, where M_{B,t} is the event of a certain static
+    rectangle obstacle: U from :func:`obstacles.analytic_collision` (exact or an upper
+    bound) and L from :func:`pair_lower_bounds`. A rectangle enters only at the states
+    whose box ``mean +- k sd`` (k = :data:`GRID_CHAIN_SIGMAS`, per axis), widened by the
+    footprint's bounding radius and a cell, meets it; meeting it at any other state needs
+    the position outside its box, which adds ``2 erfc(k / sqrt 2)`` for each state with a
+    rectangle left out. A wall passed over many states counts once, where the sum of
+    per-state bounds counts it at every state.
+
+    Parameters
+    ----------
+    grid : OccupancyGrid
+    robot_shape : Shape
+    beliefs : sequence of Belief
+        One per candidate, with ``lag_cov`` for pair terms (without, the bound is the
+        per-rectangle union bound, still capped at pi_B each).
+    robot_turns : bool
+        Whether the footprint turns with a random heading (then its bounding disc).
+    skip_fraction : float
+        As in :func:`pair_lower_bounds`, per belief; at most
+        :data:`GRID_CHAIN_PAIRS_PER_STEP` T pairs are integrated per belief.
+    deadline : Deadline, optional
+        Checked between beliefs (the rectangles near a belief, and so the work, are
+        known only from it).
+
+    Returns
+    -------
+    list of float
+        Per belief, a bound in [0, 1] for the Gaussian belief.
+    """
+    blocks, p_any = grid.occupied_blocks
+    out = [0.0] * len(beliefs)
+    if blocks.shape[0] == 0:
+        return out
+    h = grid.resolution
+    # Each block's centre and half sides in the grid frame (for the upper bounds widened
+    # by a relative 1e-12: rounding must not shrink it), and as a world-frame rectangle
+    # for the pair terms (whose inner polygons are shrunk instead).
+    sides = h * (blocks[:, 2:] - blocks[:, :2])
+    half = 0.5 * sides * (1.0 + 1e-12)
+    centre = 0.5 * h * (blocks[:, :2] + blocks[:, 2:])
+    world_centre = grid.from_grid_frame(centre)
+    reach = robot_shape.bounding_radius
+    tail = float(2.0 * math.erfc(GRID_CHAIN_SIGMAS / math.sqrt(2.0)))
+    signs = np.array([[-1.0, -1.0], [-1.0, 1.0], [1.0, -1.0], [1.0, 1.0]])
+    jac = grid.to_grid_frame(np.eye(2)) - grid.to_grid_frame(np.zeros(2))  # rows: R(-yaw) e_k
+    rot = jac.T  # grid-frame offsets = rot @ world offsets
+    rows: list[tuple[int, IntArray, IntArray]] = []  # per belief: blocks, (block, state) pairs
+    tails = []
+    for belief in beliefs:
+        check_deadline(deadline)
+        mean, cov = belief.position_mean, belief.position_cov
+        box = GRID_CHAIN_SIGMAS * np.sqrt(np.maximum(np.diagonal(cov, axis1=1, axis2=2), 0.0))
+        box = box + reach
+        # The box's corners in the grid frame, then the cells its bounding box meets
+        # (one more on each side: touching counts, and rounding).
+        local = grid.to_grid_frame(mean[:, None, :] + signs[None] * box[:, None, :])
+        lo = np.floor(local.min(axis=1) / h) - 1.0
+        hi = np.floor(local.max(axis=1) / h) + 1.0
+        meets = (
+            (blocks[:, None, 0] <= hi[None, :, 0])
+            & (blocks[:, None, 2] - 1 >= lo[None, :, 0])
+            & (blocks[:, None, 1] <= hi[None, :, 1])
+            & (blocks[:, None, 3] - 1 >= lo[None, :, 1])
+        )  # (B, T+1)
+        tails.append(tail * float(np.count_nonzero(~meets.all(axis=0))))
+        b, t = np.nonzero(meets)
+        rows.append((mean.shape[0], b, t))
+    # Per-state upper bounds of every (belief, block, state) row in one call.
+    mean_rows = np.concatenate(
+        [
+            grid.to_grid_frame(bl.position_mean[t]) - centre[b]
+            for bl, (_, b, t) in zip(beliefs, rows, strict=True)
+        ]
+    )
+    cov_rows = np.concatenate(
+        [rot @ bl.position_cov[t] @ rot.T for bl, (_, b, t) in zip(beliefs, rows, strict=True)]
+    )
+    half_rows = np.concatenate([half[b] for _, b, _ in rows])
+    values = _block_uppers(robot_shape, robot_turns, grid, mean_rows, cov_rows, half_rows)
+    cases, uppers, chosen = [], [], []
+    start = 0
+    for belief, (states, b, t) in zip(beliefs, rows, strict=True):
+        kept, index = np.unique(b, return_inverse=True)
+        u = np.zeros((kept.size, states))
+        u[index, t] = values[start : start + b.size]
+        start += b.size
+        shapes: list[Shape] = [rectangle(sides[k, 0], sides[k, 1], grid.yaw) for k in kept]
+        mean, cov = belief.position_mean, belief.position_cov
+        lag = belief.position_lag_cov
+        cases.append(
+            PairCase(
+                robot_shape,
+                robot_turns,
+                shapes,
+                [mean - world_centre[k] for k in kept],
+                [cov] * kept.size,
+                [lag] * kept.size,
+            )
+        )
+        uppers.append(list(u))
+        chosen.append(kept)
+    check_deadline(deadline)
+    pairs = pair_lower_bounds(
+        cases,
+        upper_terms=uppers,
+        skip_fraction=skip_fraction,
+        max_pairs=[GRID_CHAIN_PAIRS_PER_STEP * (states - 1) for states, _, _ in rows],
+    )
+    for i, (kept, terms, lower) in enumerate(zip(chosen, uppers, pairs, strict=True)):
+        chains = [hunter_upper_bound([u], [lo]) for u, lo in zip(terms, lower, strict=True)]
+        total = float(np.dot(p_any[kept], chains)) if kept.size else 0.0
+        out[i] = min(1.0, total + tails[i])
+    return out
+
+
+def _block_uppers(
+    robot_shape: Shape,
+    robot_turns: bool,
+    grid: OccupancyGrid,
+    mean: FloatArray,
+    cov: FloatArray,
+    half: FloatArray,
+) -> FloatArray:
+    """Upper bounds (N,) on P(the footprint meets the centred box of half sides ``half``
+    (N, 2)) for positions ~ N(mean, cov) relative to its centre, in the grid frame: the
+    box rounded by the robot's radius (a turning polygon: its bounding radius), or, for
+    a polygon that does not turn, the box plus the reflected hull (exact)."""
+    if isinstance(robot_shape, Circle) or robot_turns:
+        radius = robot_shape.bounding_radius
+        return region.p_rounded_boxes_bound(mean, cov, half, radius, "upper")
+    hull = grid.to_grid_frame(robot_shape.hull.vertices) - grid.to_grid_frame(np.zeros(2))
+    polys = {}
+    for key in np.unique(half, axis=0):
+        corner = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]) * key
+        polys[tuple(key)] = region.minkowski_sum(corner, -hull)
+    width = max(p.shape[0] for p in polys.values())
+    vertices = np.stack([_pad(polys[tuple(k)][None], width)[0] for k in half])
+    return region.p_convex_polygons(mean, cov, vertices)
 
 
 # --------------------------------------------------------------------------- internals

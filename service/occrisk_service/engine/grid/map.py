@@ -182,18 +182,7 @@ class OccupancyGrid:
         wall as one region instead of a cell each.
         """
         certain = self._p_pad[:-1].reshape(self.height, self.width) >= 1.0
-        edges = np.diff(np.pad(certain, ((0, 0), (1, 1))).astype(np.int8), axis=1)
-        row, start = np.nonzero(edges == 1)  # runs in row-major order
-        _, stop = np.nonzero(edges == -1)
-        order = np.lexsort((row, stop, start))
-        r, a, b = row[order], start[order], stop[order]
-        new = np.ones(r.size, dtype=bool)
-        new[1:] = (a[1:] != a[:-1]) | (b[1:] != b[:-1]) | (r[1:] != r[:-1] + 1)
-        block_sorted = np.cumsum(new) - 1
-        last = np.append(np.flatnonzero(new)[1:] - 1, r.size - 1)[: int(new.sum())]
-        blocks = np.column_stack([a[new], r[new], b[new], r[last] + 1]).astype(np.int64)
-        run_block = np.empty(r.size, dtype=np.int64)
-        run_block[order] = block_sorted
+        blocks, row, start, _, run_block = _blocks_of_runs(certain)
         # The run (row-major order) of each listed cell: the last run starting at or before it.
         cells = self._occupied
         run_first = row.astype(np.int64) * self.width + start
@@ -204,6 +193,36 @@ class OccupancyGrid:
         blocks.setflags(write=False)
         block_of.setflags(write=False)
         return blocks, block_of
+
+    @cached_property
+    def occupied_blocks(self) -> tuple[IntArray, FloatArray]:
+        """The possibly occupied cells (p > 0) as disjoint rectangles, made on first use.
+
+        Returns ``(blocks, p_any)``: ``blocks`` (B, 4) ``[i0, j0, i1, j1)`` as in
+        :attr:`_certain_blocks` (runs of cells with p > 0 extended over the rows with the
+        identical run), and ``p_any`` (B,) the probability that some cell of the block is
+        occupied, ``1 - prod (1 - p)`` (1 with a certain cell), rounded up: the cells are
+        independent of the robot, so meeting a block collides with at most that
+        probability, however many of its cells the footprint meets, and at every state.
+        """
+        p = self._p_pad[:-1].reshape(self.height, self.width)
+        blocks, row, start, stop, run_block = _blocks_of_runs(p > 0.0)
+        # Each run summed on its own (terms of one sign: relative rounding below
+        # length * eps), then over the runs of its block.
+        log_s = np.where(p >= 1.0, 0.0, self._log_pad[:-1].reshape(self.height, self.width))
+        first = row.astype(np.int64) * self.width + start
+        ends = np.column_stack([first, first + (stop - start)]).ravel()
+        run_log = np.add.reduceat(np.append(log_s.ravel(), 0.0), ends)[::2] if ends.size else ends
+        run_sure = np.add.reduceat(np.append(p.ravel() >= 1.0, 0), ends)[::2] if ends.size else ends
+        n = blocks.shape[0]
+        log_any = np.bincount(run_block, run_log, minlength=n)
+        sure = np.bincount(run_block, run_sure, minlength=n)
+        # 1 + 1e-11: more than the sums' rounding, so p_any is not rounded down.
+        p_any = np.where(sure > 0, 1.0, -np.expm1(log_any * (1.0 + 1e-11)))
+        p_any = np.minimum(p_any, 1.0)
+        blocks.setflags(write=False)
+        p_any.setflags(write=False)
+        return blocks, p_any
 
     @property
     def possibly_occupied(self) -> bool:
@@ -228,6 +247,15 @@ class OccupancyGrid:
         local = np.stack([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])  # (4, 2, M)
         local = np.moveaxis(local, -1, 0) - self.origin  # (M, 4, 2) grid-frame offsets
         return self.origin + local @ self._rotation  # R(yaw) v = v @ R(-yaw)
+
+    def to_grid_frame(self, points: ArrayLike) -> FloatArray:
+        """World points (..., 2) (m) as offsets from ``origin`` along the grid's axes,
+        where cell (i, j) is ``[i h, (i+1) h] x [j h, (j+1) h]``."""
+        return (np.asarray(points, dtype=float) - self.origin) @ self._rotation.T
+
+    def from_grid_frame(self, offsets: ArrayLike) -> FloatArray:
+        """The inverse of :meth:`to_grid_frame`: world points (..., 2) (m)."""
+        return self.origin + np.asarray(offsets, dtype=float) @ self._rotation
 
     def _grid_frame(self, poses: FloatArray) -> FloatArray:
         """Poses (..., 3) (x, y, heading) in the frame the cells are axis-aligned in:
@@ -334,3 +362,26 @@ def _poses(x: Any, loc: tuple[str | int, ...], ndim: int) -> FloatArray:
     if p.shape[-1] == 2:
         p = np.concatenate([p, np.zeros((*p.shape[:-1], 1))], axis=-1)
     return p
+
+
+def _blocks_of_runs(mask: BoolArray) -> tuple[IntArray, IntArray, IntArray, IntArray, IntArray]:
+    """The True cells of ``mask`` (height, width) as disjoint rectangles: each a maximal
+    run of a row extended over the following rows that have the identical run.
+
+    Returns ``(blocks, row, start, stop, run_block)``: ``blocks`` (B, 4) ``[i0, j0, i1,
+    j1)`` (columns and rows, ends exclusive); the runs in row-major order, their row,
+    first column and end column (exclusive), and the block each belongs to.
+    """
+    edges = np.diff(np.pad(mask, ((0, 0), (1, 1))).astype(np.int8), axis=1)
+    row, start = np.nonzero(edges == 1)  # runs in row-major order
+    _, stop = np.nonzero(edges == -1)
+    order = np.lexsort((row, stop, start))
+    r, a, b = row[order], start[order], stop[order]
+    new = np.ones(r.size, dtype=bool)
+    new[1:] = (a[1:] != a[:-1]) | (b[1:] != b[:-1]) | (r[1:] != r[:-1] + 1)
+    block_sorted = np.cumsum(new) - 1
+    last = np.append(np.flatnonzero(new)[1:] - 1, r.size - 1)[: int(new.sum())]
+    blocks = np.column_stack([a[new], r[new], b[new], r[last] + 1]).astype(np.int64)
+    run_block = np.empty(r.size, dtype=np.int64)
+    run_block[order] = block_sorted
+    return blocks, row, start, stop, run_block
