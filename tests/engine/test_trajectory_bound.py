@@ -536,10 +536,10 @@ def test_grid_chain_bound_is_above_whole_trajectory_monte_carlo(seed, robot):
 
 def test_grid_chain_bound_of_a_pass_along_a_wall_counts_the_wall_once():
     """A straight pass 0.35 m beside a wall of certain cells, touching it now and then
-    (Monte Carlo 0.15): the chain counts the wall as one rectangle, its bound 0.48 (its
-    trajectories touch the wall in several runs of states, each a term of Hunter's
-    bound: 3.2x, where a pass by a single obstacle is ~1.4x), against 1.92 for the sum
-    of the per-state bounds."""
+    (Monte Carlo 0.15): the chain counts the wall as one rectangle, its bound 0.48
+    (3.2x: the trajectories touch the wall in several runs of states, each a term of
+    Hunter's bound, 1.87x with exact pairs; the pair lower bounds miss the thin band
+    of a grazing robot), against 1.92 for the sum of the per-state bounds."""
     p = np.zeros((10, 60))
     p[6:8, :] = 1.0  # y in [0.3, 0.5]
     grid = OccupancyGrid(np.array([-3.0, -0.3]), 0.1, 60, 10, p)
