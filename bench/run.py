@@ -742,12 +742,21 @@ def s3_rows(server: Server, ref: str) -> tuple[list[Comparison], str]:
         "ref": poster(server, "/v1/risk/batch", {**s3, "world": {"ref": ref}}),
         "no grid": poster(server, "/v1/risk/batch", no_grid),
     }
+    # The grid's own work (its analytic bounds and estimate, its Monte Carlo cell tests),
+    # in process: the same batch by a warm ref and without the grid, no HTTP or JSON.
+    local = LocalRiskClient()
+    local_ref = {**s3, "world": {"ref": local.put_world(s3["world"])}}
+    fns["local ref"] = lambda: local.risk_batch(local_ref)
+    fns["local no grid"] = lambda: local.risk_batch(no_grid)
     t = interleaved_medians(fns, rounds=3)
     batch_cpu, singles_cpu = server_cpu(server, fns["inline"]), server_cpu(server, fns["singles"])
     note = (
         f"S3 server CPU time (once each): the inline batch {format_seconds(batch_cpu)}, its "
         f"{len(singles)} singles {format_seconds(singles_cpu)}, ratio "
-        f"{format_ratio(batch_cpu / singles_cpu)}"
+        f"{format_ratio(batch_cpu / singles_cpu)}; the warm-ref batch's median less the "
+        f"no-grid batch's: {format_seconds(t['ref'] - t['no grid'])} over HTTP, "
+        f"{format_seconds(t['local ref'] - t['local no grid'])} in process (LocalRiskClient: "
+        "the grid's own work, no upload in either)"
     )
     rows = [
         Comparison(
