@@ -601,3 +601,18 @@ def test_grid_chain_bounds_of_a_batch_equal_each_alone():
     assert together == alone
     empty = OccupancyGrid(np.zeros(2), 0.1, 4, 4, np.zeros(16))
     assert tb.grid_chain_bounds(empty, Circle(0.12), beliefs, robot_turns=False) == [0.0] * 3
+    assert tb.grid_chain_bounds(grid, Circle(0.12), [], robot_turns=False) == []
+
+
+@pytest.mark.parametrize("shape", [Circle(0.2), rectangle(0.3, 0.2)], ids=["circle", "polygon"])
+def test_grid_chain_bound_of_a_robot_far_from_the_grid_is_its_tail(shape):
+    """No rectangle near any state: only the position's mass outside the boxes, 2
+    erfc(8 / sqrt 2) per state."""
+    rng = np.random.default_rng(3)
+    grid = _grid_world(rng, yaw=0.0)
+    model, unc, controls = _grid_pass(rng, steps=5)
+    far = uncertainty(2, 2, mean0=unc.mean0 + 50.0, cov0=unc.cov0, process_noise=unc.process_noise)
+    (bound,) = tb.grid_chain_bounds(
+        grid, shape, [propagate(model, far, controls)], robot_turns=False
+    )
+    assert bound == pytest.approx(6 * 2.0 * math.erfc(tb.GRID_CHAIN_SIGMAS / math.sqrt(2.0)))

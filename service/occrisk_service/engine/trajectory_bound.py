@@ -599,7 +599,7 @@ def grid_chain_bounds(
     """
     blocks, p_any = grid.occupied_blocks
     out = [0.0] * len(beliefs)
-    if blocks.shape[0] == 0:
+    if blocks.shape[0] == 0 or not beliefs:
         return out
     h = grid.resolution
     # Each block's centre and half sides in the grid frame (for the upper bounds widened
@@ -695,6 +695,8 @@ def _block_uppers(
     (N, 2)) for positions ~ N(mean, cov) relative to its centre, in the grid frame: the
     box rounded by the robot's radius (a turning polygon: its bounding radius), or, for
     a polygon that does not turn, the box plus the reflected hull (exact)."""
+    if mean.shape[0] == 0:
+        return np.zeros(0)
     if isinstance(robot_shape, Circle) or robot_turns:
         radius = robot_shape.bounding_radius
         return region.p_rounded_boxes_bound(mean, cov, half, radius, "upper")
