@@ -140,6 +140,7 @@ _SHRINK = 1e-9  # relative shrink of K towards its centroid (absorbs rounding)
 _COND_MAX = 1e12  # S_t this ill-conditioned: no pair term
 _EPS = float(np.finfo(float).eps)
 _CHUNK_PAIRS = 256  # pairs per vectorized block (x cells rows)
+_CHUNK_ROWS = 8192  # grid chains: (belief, rectangle, state) rows per region call
 DEFAULT_EPS = (1.25, 2.25, 3.5)
 DEFAULT_SEGMENTS = 20
 DEFAULT_SECTORS = 4
@@ -589,8 +590,8 @@ def grid_chain_bounds(
         As in :func:`pair_lower_bounds`, per belief; at most
         :data:`GRID_CHAIN_PAIRS_PER_STEP` T pairs are integrated per belief.
     deadline : Deadline, optional
-        Checked between beliefs (the rectangles near a belief, and so the work, are
-        known only from it).
+        Checked between beliefs and between chunks of rows (the rectangles near a
+        belief, and so the work, are known only from it).
 
     Returns
     -------
@@ -646,7 +647,23 @@ def grid_chain_bounds(
         [rot @ bl.position_cov[t] @ rot.T for bl, (_, b, t) in zip(beliefs, rows, strict=True)]
     )
     half_rows = np.concatenate([half[b] for _, b, _ in rows])
-    values = _block_uppers(robot_shape, robot_turns, grid, mean_rows, cov_rows, half_rows)
+    # In chunks: bounded temporaries, and the deadline between them (a wide belief over
+    # a scattered grid meets thousands of rectangles at every state).
+    parts = []
+    for j in range(0, mean_rows.shape[0], _CHUNK_ROWS):
+        check_deadline(deadline)
+        rows_j = slice(j, j + _CHUNK_ROWS)
+        parts.append(
+            _block_uppers(
+                robot_shape,
+                robot_turns,
+                grid,
+                mean_rows[rows_j],
+                cov_rows[rows_j],
+                half_rows[rows_j],
+            )
+        )
+    values = np.concatenate(parts) if parts else np.zeros(0)
     cases, uppers, chosen = [], [], []
     start = 0
     for belief, (states, b, t) in zip(beliefs, rows, strict=True):
