@@ -174,8 +174,8 @@ def _add_evaluation_options(command: argparse.ArgumentParser) -> None:
         choices=get_args(TrajectoryBound),
         default=None,
         help=(
-            "analytic trajectory upper bound: union, or hunter (tighter near obstacles, "
-            "costs more); default: the scenario's, else union"
+            "analytic trajectory upper bound: union, or hunter (tighter near obstacles and "
+            "grids, costs more); default: the scenario's, else union"
         ),
     )
     command.add_argument(
@@ -771,6 +771,6 @@ def render(result: RiskResult, threshold: float, *, scenario: str, service: str)
     if not safe and source == "upper_bound":
         lines.append(
             "          the analytic bound is conservative; --samples N adds the Monte Carlo "
-            "estimate (and --bound hunter tightens the bound near obstacles)"
+            "estimate (and --bound hunter tightens the bound near obstacles and grids)"
         )
     return "\n".join(lines)

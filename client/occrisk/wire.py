@@ -50,7 +50,8 @@ AnalyticKind = Literal["exact", "upper_bound", "estimate"]
 #: importance sampling toward the most likely collisions, for rare events).
 EstimatorName = Literal["plain", "conditional_qmc", "importance"]
 #: The analytic trajectory upper bound: the union bound over states and objects, or
-#: Hunter's bound over consecutive states (tighter near obstacles, ~1-3 ms per pair).
+#: Hunter's bound over consecutive states (tighter near obstacles and grids, ~1-3 ms per
+#: pair).
 TrajectoryBound = Literal["union", "hunter"]
 
 
@@ -59,8 +60,9 @@ def _trajectory_bound_field() -> Any:
         default="union",
         description=(
             "analytic trajectory upper bound: union (sum of the per-state terms) or hunter "
-            "(minus lower bounds on collision at consecutive states: tighter near obstacles, "
-            "about 1-3 ms per pair of states that matters)"
+            "(minus lower bounds on collision at consecutive states, a grid's rectangles of "
+            "cells counted once: tighter near obstacles and walls, about 1-3 ms per pair of "
+            "states that matters)"
         ),
     )
 
