@@ -93,6 +93,8 @@ HEALTHCHECK --interval=30s --timeout=5s --start-period=30s --retries=3 \
 # On SIGTERM uvicorn stops accepting and lets running requests finish for up to 45 s:
 # above the request deadline (OCCRISK_DEADLINE_S, 30 s by default). Give the container
 # more than that to stop (compose.yaml: stop_grace_period 60s; docker/podman stop -t 60).
-# No uvicorn access log: the service writes one JSON line per request itself.
+# No uvicorn access log: the service writes one JSON line per request itself. Idle
+# connections stay open 75 s, longer than clients keep them (httpx: 5 s, uvicorn's own
+# default), so a client never reuses a connection the server is closing.
 CMD ["uvicorn", "occrisk_service.api.app:create_app", "--factory", "--no-access-log", \
-     "--proxy-headers", "--timeout-graceful-shutdown", "45"]
+     "--proxy-headers", "--timeout-graceful-shutdown", "45", "--timeout-keep-alive", "75"]

@@ -55,6 +55,8 @@ T = TypeVar("T")
 #: Seconds a stopping server lets requests in flight finish: above the default
 #: request deadline (OCCRISK_DEADLINE_S = 30 s).
 GRACEFUL_SHUTDOWN_S = 35
+#: Seconds uvicorn keeps an idle connection open (above clients' 5 s keep-alive).
+KEEP_ALIVE_S = 75
 #: The service's application factory, as uvicorn's import string.
 APP_FACTORY = "occrisk_service.api.app:create_app"
 #: Exit statuses: safe (``plot``: the file was written), unsafe, bad input or usage,
@@ -405,6 +407,9 @@ def _serve(args: argparse.Namespace) -> int:
             access_log=False,  # the service logs one JSON line per request itself
             # On SIGTERM, requests in flight may finish: up to the deadline and a margin.
             timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
+            # Idle connections stay open longer than clients keep them (httpx: 5 s, the
+            # same as uvicorn's default): a client never reuses one the server is closing.
+            timeout_keep_alive=KEEP_ALIVE_S,
         )
     except SystemExit as exc:  # uvicorn exits 3 when it cannot start (e.g. port in use)
         if exc.code not in (0, None):

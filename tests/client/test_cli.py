@@ -253,6 +253,7 @@ def test_serve_runs_uvicorn_with_the_app_factory(monkeypatch):
                 "log_level": "info",
                 "access_log": False,
                 "timeout_graceful_shutdown": cli.GRACEFUL_SHUTDOWN_S,
+                "timeout_keep_alive": cli.KEEP_ALIVE_S,
             },
         )
     ]

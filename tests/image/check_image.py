@@ -205,6 +205,8 @@ def run(args: argparse.Namespace) -> None:
         def command() -> str:
             cmd = cfg.get("Cmd") or []
             assert "--timeout-graceful-shutdown" in cmd, cmd
+            # Idle connections outlive clients' 5 s keep-alive (no reuse of a closing one).
+            assert float(cmd[cmd.index("--timeout-keep-alive") + 1]) > 5.0, cmd
             env = dict(e.split("=", 1) for e in cfg.get("Env", []))
             for key in ("WEB_CONCURRENCY", "FORWARDED_ALLOW_IPS", "VIRTUAL_ENV"):
                 assert key in env, f"no {key} in the image's environment"
