@@ -57,6 +57,10 @@ def test_hunter_with_grids_is_within_one_and_a_half_of_monte_carlo(service, name
     if name == "lesson_lab":
         assert found.upper_bound_method.startswith("Hunter bound")
         assert found.upper_bound < 0.75
+        # The map's per-state bounds count its blocks of uncertain cells once per state:
+        # 0.62 in all (its QMC estimates sum to 0.61), where cell by cell they were 1.27.
+        (grid,) = service.risk(wire.RiskRequest.model_validate(body)).grids
+        assert sum(grid.p_collision.analytic_upper_bound) < 0.7
 
 
 def test_a_batch_candidate_gets_the_hunter_bound_it_gets_alone(service):

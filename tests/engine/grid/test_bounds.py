@@ -512,7 +512,7 @@ def test_nearby_items_are_those_of_the_truncation_box_by_brute_force():
     cov = np.zeros((n, 2, 2))
     cov[:, 0, 0], cov[:, 1, 1] = sd[:, 0] ** 2, sd[:, 1] ** 2
     reach = 0.25
-    state, centre, half, p, dropped = bounds_mod._nearby_items(grid, mean, cov, reach)
+    state, centre, half, p, dropped, _ = bounds_mod._nearby_items(grid, mean, cov, reach)
     got = {
         (int(s), *np.round(c, 9), *np.round(hf, 9), float(q))
         for s, c, hf, q in zip(state, centre, half, p, strict=True)
@@ -562,7 +562,7 @@ def test_refinement_and_lower_bookkeeping_against_direct_region_integrals(monkey
         bounds_mod, "_cheap_bound", lambda offset, *args, **kw: np.ones(offset.shape[0])
     )
     upper, lower = gaussian_bounds(grid, shape, mean[:, :2], cov)
-    state, centre, half, p, dropped = bounds_mod._nearby_items(grid, mean, cov, 0.15)
+    state, centre, half, p, dropped, _ = bounds_mod._nearby_items(grid, mean, cov, 0.15)
     tail = math.exp(-0.5 * GAUSSIAN_TRUNCATION_SIGMAS**2)
     moved = 0
     for s in range(n):
@@ -627,3 +627,36 @@ def test_region_integrals_of_all_item_sizes_and_both_sides_share_one_call(monkey
     half, side, _ = calls[0]
     assert len(np.unique(half, axis=0)) >= 2 and set(side) == {"lower", "upper"}
     assert np.all(lower <= upper) and np.any(lower > 1e-3)
+
+
+@pytest.mark.parametrize("name", sorted(SHAPES))
+def test_blocks_of_uncertain_cells_count_once_against_brute_force(name: str, monkeypatch):
+    """A band and a square of uncertain cells beside the poses: each block may count as
+    P(some cell occupied) times the footprint meeting it, which is still above the brute
+    force (4.5 SE), never above the sum of its cells' terms, and below it somewhere (by
+    up to ~20% here; the lesson lab's map: 0.62 summed over its states against 1.27)."""
+    shape, d = SHAPES[name]
+    rng = np.random.default_rng(sum(map(ord, name)) + 7)
+    w = 20
+    p = np.zeros((w, w))
+    p[11:13, :] = 0.5  # a band of unknown cells
+    p[4:7, 12:15] = 0.8
+    p[rng.random((w, w)) < 0.03] = 0.3
+    grid = OccupancyGrid(np.array([-0.2, 0.3]), 0.1, w, w, p.ravel(), yaw=0.3)
+    steps = 5
+    local = np.column_stack([rng.uniform(0.3, 1.7, steps), rng.uniform(0.85, 1.05, steps)])
+    c, s = math.cos(0.3), math.sin(0.3)
+    mean = grid.origin + local @ np.array([[c, s], [-s, c]])
+    if d == 3:
+        mean = np.column_stack([mean, rng.uniform(-math.pi, math.pi, steps)])
+    a = rng.normal(size=(steps, d, d)) * rng.uniform(0.02, 0.08, (steps, 1, 1))
+    cov = a @ a.transpose(0, 2, 1)
+    heading = rng.uniform(-3, 3, steps) if d == 2 else None
+    risk = gaussian_risk(grid, shape, mean, cov, heading=heading)
+    n = 12_000
+    mc = brute_force(grid, shape, mean, cov, heading, n, rng)
+    assert np.all(risk.upper_bound >= mc - mc_tolerance(mc, n)), (risk.upper_bound, mc)
+    monkeypatch.setattr(bounds_mod, "_by_blocks", lambda *args: args[-1])
+    cell_wise = gaussian_risk(grid, shape, mean, cov, heading=heading).upper_bound
+    assert np.all(risk.upper_bound <= cell_wise)
+    assert np.any(risk.upper_bound < cell_wise - 1e-3), (risk.upper_bound, cell_wise)

@@ -20,6 +20,16 @@ bound takes an upper bound of every term, the lower bound a lower bound of one (
 largest); items below are blocks and uncertain cells (0 < p < 1) alike, each a
 rectangle ``C`` with centre ``c``.
 
+Blocks of uncertain cells: the possibly occupied cells also split into disjoint
+rectangles ``B`` (:attr:`OccupancyGrid.occupied_blocks`, the same construction over
+p > 0). For a ``B`` without certain cells, ``1 - prod_{i in B} (1 - p_i X_i) <=
+pi_B X_B`` with ``pi_B = 1 - prod_{i in B} (1 - p_i)`` and ``X_B`` the footprint
+meeting ``B``, so its cells' terms may be replaced by ``pi_B q_B`` wherever that is
+smaller (after the refinement below, for the blocks of two or more listed cells whose
+terms matter; ``q_B`` the smaller of the cheap bound and the region integral): a robot
+meeting several cells of an unknown region at once counts it once (the lesson lab's
+map: 0.62 summed over its states, 1.27 cell by cell).
+
 Regions
 -------
 The footprint meets ``C`` exactly when the position lies in a region of the plane built
@@ -129,7 +139,9 @@ GAUSSIAN_HEADING_TRUNCATION_SIGMAS = (4.0, 5.5, 7.0)
 GRID_UPPER_BOUND_METHOD = (
     "upper bound min(1, sum_i p_i q_i + truncation): cells independent Bernoulli p_i, "
     "independent of the Gaussian pose belief, certain cells grouped into rectangles (one "
-    "term each, p = 1); q_i an upper bound of P(footprint overlaps item i) (its Minkowski "
+    "term each, p = 1), a rectangle of uncertain cells replaced by P(some cell of it "
+    "occupied) times its own q where that is smaller; q_i an upper bound of "
+    "P(footprint overlaps item i) (its Minkowski "
     "sum with the footprint, or for a turning polygon with its bounding disc or with its "
     "hull swept over a k-sigma heading window plus erfc(k/sqrt 2), k = 4, 5.5, 7, the hull if "
     "non-convex), by the Gaussian mass of the region (exact "
@@ -385,9 +397,9 @@ def _bounds_of(
     heading-window bound, :func:`_swept_hull`)."""
     s = mean.shape[0]
     reach = max(fp.reach, kind.upper_radius)
-    state, centre, half, p, dropped = _nearby_items(grid, mean, cov, reach)
+    state, centre, half, p, dropped, group = _nearby_items(grid, mean, cov, reach)
     tail = math.exp(-0.5 * GAUSSIAN_TRUNCATION_SIGMAS**2)
-    upper = np.where(dropped & cov.any(axis=(1, 2)), tail, 0.0)
+    upper: FloatArray = np.where(dropped & cov.any(axis=(1, 2)), tail, 0.0)
     lower = np.zeros(s)
     if state.size == 0:
         return upper, lower
@@ -444,7 +456,9 @@ def _bounds_of(
         value_o[todo] = p[idx] * np.minimum(q[idx], q_both[: idx.size])
         refined = need
         total = np.bincount(state_o, weights=value_o, minlength=s)
-    upper += total
+    upper += _by_blocks(
+        grid, kind, mean, cov, state_o, value_o, group[order], np.asarray(total, dtype=float)
+    )
     upper = np.minimum(upper, swept_upper)
     # Lower bound: the region integral from inside for the largest term of each state
     # (largest after refinement).
@@ -458,6 +472,44 @@ def _bounds_of(
             q_lo[moved] = _region_mass(offset[t], half[t], cov[state[t]], heading[t], kind, "lower")
         lower[has] = p[top] * q_lo
     return upper, lower
+
+
+def _by_blocks(
+    grid: OccupancyGrid,
+    kind: _Regions,
+    mean: FloatArray,
+    cov: FloatArray,
+    state: IntArray,
+    value: FloatArray,
+    group: IntArray,
+    total: FloatArray,
+) -> FloatArray:
+    """The states' sums ``total`` (S,) with each block of uncertain cells counted the
+    cheaper way: the sum of its cells' terms ``value`` (those of ``group`` = its index),
+    or ``p_any q_B``, P(some cell of the block occupied) times an upper bound on the
+    footprint meeting the block (both bound the collision with its cells, the second
+    also with those beyond the truncation box). Only blocks of two or more listed
+    cells whose terms sum to more than the refinement's tolerance are tried."""
+    sel = group >= 0
+    if not sel.any():
+        return total
+    blocks, p_any, _, _ = grid._possible_blocks
+    key = state[sel] * blocks.shape[0] + group[sel]
+    keys, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    cells = np.bincount(inverse.reshape(-1), weights=value[sel], minlength=keys.size)
+    st, blk = keys // blocks.shape[0], keys % blocks.shape[0]
+    tried = (counts >= 2) & (cells > np.maximum(_ABS_TOL, _REL_TOL * total[st]))
+    if not tried.any():
+        return total
+    st, blk, cells = st[tried], blk[tried], cells[tried]
+    b, h = blocks[blk], grid.resolution
+    centre = grid.origin + 0.5 * h * np.column_stack([b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]])
+    half = 0.5 * h * np.column_stack([b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]])
+    offset, heading = mean[st, :2] - centre, mean[st, 2]
+    q = _cheap_bound(offset, half, cov, st, heading, kind)
+    q = np.minimum(q, _region_masses(offset, half, cov[st], heading, kind, np.ones(st.size, bool)))
+    saving = np.maximum(cells - p_any[blk] * q, 0.0)
+    return total - np.bincount(st, weights=saving, minlength=total.size)
 
 
 def _swept_hull(body: Polygon, delta: FloatArray) -> tuple[FloatArray, BoolArray]:
@@ -483,7 +535,7 @@ def _swept_hull(body: Polygon, delta: FloatArray) -> tuple[FloatArray, BoolArray
 
 def _nearby_items(
     grid: OccupancyGrid, mean: FloatArray, cov: FloatArray, reach: float
-) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, BoolArray]:
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, BoolArray, IntArray]:
     """The occupied items a pose inside each state's k-sigma ellipse could meet.
 
     An item is a block of certain cells (``OccupancyGrid._certain_blocks``: a collision
@@ -502,6 +554,10 @@ def _nearby_items(
         The item's probability (1 for a block).
     dropped : (S,) bool
         Whether some possibly occupied cell was left out for the state.
+    group : (P,) int
+        For an uncertain cell, its block of possibly occupied cells
+        (``OccupancyGrid._possible_blocks``) when that block has no certain cell; -1
+        otherwise (and for blocks of certain cells).
     """
     h, w, ht = grid.resolution, grid.width, grid.height
     k = GAUSSIAN_TRUNCATION_SIGMAS
@@ -550,10 +606,14 @@ def _nearby_items(
     i_hi = np.concatenate([b_block[:, 2], cell % w + 1])
     j_hi = np.concatenate([b_block[:, 3], cell // w + 1])
     p = np.concatenate([np.ones(b_state.size), grid._p_pad[cell]])
+    # The uncertain cells' block of possibly occupied cells, where it has no certain one.
+    _, _, possible_of, uncertain = grid._possible_blocks
+    g = possible_of[listed[~in_block]]
+    group = np.concatenate([np.full(b_state.size, -1), np.where(uncertain[g], g, -1)])
     order = np.argsort(state, kind="stable")
     half = 0.5 * h * np.column_stack([i_hi - i_lo, j_hi - j_lo])[order]
     centre = grid.origin + 0.5 * h * np.column_stack([i_lo + i_hi, j_lo + j_hi])[order]
-    return state[order], centre, half, p[order], dropped
+    return state[order], centre, half, p[order], dropped, group[order]
 
 
 def _support(

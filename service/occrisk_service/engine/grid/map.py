@@ -194,7 +194,7 @@ class OccupancyGrid:
         block_of.setflags(write=False)
         return blocks, block_of
 
-    @cached_property
+    @property
     def occupied_blocks(self) -> tuple[IntArray, FloatArray]:
         """The possibly occupied cells (p > 0) as disjoint rectangles, made on first use.
 
@@ -205,24 +205,31 @@ class OccupancyGrid:
         independent of the robot, so meeting a block collides with at most that
         probability, however many of its cells the footprint meets, and at every state.
         """
+        blocks, p_any, _, _ = self._possible_blocks
+        return blocks, p_any
+
+    @cached_property
+    def _possible_blocks(self) -> tuple[IntArray, FloatArray, IntArray, BoolArray]:
+        """:attr:`occupied_blocks`, with ``block_of`` (M,), the block of each cell of
+        :attr:`_occupied`, and ``uncertain`` (B,), whether a block has no certain cell."""
         p = self._p_pad[:-1].reshape(self.height, self.width)
         blocks, row, start, stop, run_block = _blocks_of_runs(p > 0.0)
-        # Each run summed on its own (terms of one sign: relative rounding below
-        # length * eps), then over the runs of its block.
-        log_s = np.where(p >= 1.0, 0.0, self._log_pad[:-1].reshape(self.height, self.width))
+        # Each run's log survival summed on its own (terms of one sign: relative rounding
+        # below length * eps; -inf with a certain cell), then over the runs of its block.
         first = row.astype(np.int64) * self.width + start
         ends = np.column_stack([first, first + (stop - start)]).ravel()
-        run_log = np.add.reduceat(np.append(log_s.ravel(), 0.0), ends)[::2] if ends.size else ends
-        run_sure = np.add.reduceat(np.append(p.ravel() >= 1.0, 0), ends)[::2] if ends.size else ends
-        n = blocks.shape[0]
-        log_any = np.bincount(run_block, run_log, minlength=n)
-        sure = np.bincount(run_block, run_sure, minlength=n)
+        run_log = np.add.reduceat(self._log_pad, ends)[::2] if ends.size else np.zeros(0)
+        log_any = np.bincount(run_block, run_log, minlength=blocks.shape[0])
+        uncertain = ~np.isneginf(log_any)
         # 1 + 1e-11: more than the sums' rounding, so p_any is not rounded down.
-        p_any = np.where(sure > 0, 1.0, -np.expm1(log_any * (1.0 + 1e-11)))
+        p_any = np.where(uncertain, -np.expm1(log_any * (1.0 + 1e-11)), 1.0)
         p_any = np.minimum(p_any, 1.0)
-        blocks.setflags(write=False)
-        p_any.setflags(write=False)
-        return blocks, p_any
+        # Every listed cell lies in a run: the last run starting at or before it.
+        run = np.searchsorted(first, self._occupied, side="right") - 1
+        block_of = run_block[run] if run.size else np.zeros(0, dtype=np.int64)
+        for arr in (blocks, p_any, block_of, uncertain):
+            arr.setflags(write=False)
+        return blocks, p_any, block_of, uncertain
 
     @property
     def possibly_occupied(self) -> bool:
