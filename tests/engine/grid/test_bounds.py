@@ -660,3 +660,32 @@ def test_blocks_of_uncertain_cells_count_once_against_brute_force(name: str, mon
     cell_wise = gaussian_risk(grid, shape, mean, cov, heading=heading).upper_bound
     assert np.all(risk.upper_bound <= cell_wise)
     assert np.any(risk.upper_bound < cell_wise - 1e-3), (risk.upper_bound, cell_wise)
+
+
+@pytest.mark.parametrize("name", sorted(SHAPES))
+def test_a_state_in_a_batch_gets_the_bounds_it_gets_alone_on_a_rotated_grid(name: str):
+    """Bit for bit: the rotation into the grid's frame is elementwise (a matrix product's
+    rounding depends on how many rows it gets, and a 2-ulp shift could change which of
+    tied items gives the lower bound: 0.498 in a batch, 3.5e-33 alone, before)."""
+    shape, d = SHAPES[name]
+    rng = np.random.default_rng(sum(map(ord, name)) + 11)
+    p = np.where(rng.random((20, 20)) < 0.2, rng.choice([0.3, 0.7, 1.0], (20, 20)), 0.0)
+    grid = OccupancyGrid(np.array([-1.0, 0.5]), 0.08, 20, 20, p.ravel(), yaw=1.443)
+    steps = 7
+    mean = grid.origin + rng.uniform(-1.5, 1.5, (steps, 2))
+    if d == 3:
+        mean = np.column_stack([mean, rng.uniform(-math.pi, math.pi, steps)])
+    a = rng.normal(size=(steps, d, d)) * rng.uniform(0.005, 0.2, (steps, 1, 1))
+    cov = a @ a.transpose(0, 2, 1)
+    heading = rng.uniform(-3, 3, steps) if d == 2 else None
+    together = gaussian_risk(grid, shape, mean, cov, heading=heading)
+    for t in range(steps):
+        alone = gaussian_risk(
+            grid,
+            shape,
+            mean[t : t + 1],
+            cov[t : t + 1],
+            heading=None if heading is None else heading[t : t + 1],
+        )
+        for field in ("estimate", "upper_bound", "lower_bound", "ci95"):
+            assert np.array_equal(getattr(alone, field)[0], getattr(together, field)[t]), (t, field)

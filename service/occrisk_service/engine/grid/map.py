@@ -253,16 +253,16 @@ class OccupancyGrid:
         x0, y0, x1, y1 = np.moveaxis(self.cell_bounds(cells), -1, 0)
         local = np.stack([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])  # (4, 2, M)
         local = np.moveaxis(local, -1, 0) - self.origin  # (M, 4, 2) grid-frame offsets
-        return self.origin + local @ self._rotation  # R(yaw) v = v @ R(-yaw)
+        return self.origin + _turn(local, self._rotation.T)  # R(yaw) = R(-yaw)^T
 
     def to_grid_frame(self, points: ArrayLike) -> FloatArray:
         """World points (..., 2) (m) as offsets from ``origin`` along the grid's axes,
         where cell (i, j) is ``[i h, (i+1) h] x [j h, (j+1) h]``."""
-        return (np.asarray(points, dtype=float) - self.origin) @ self._rotation.T
+        return _turn(np.asarray(points, dtype=float) - self.origin, self._rotation)
 
     def from_grid_frame(self, offsets: ArrayLike) -> FloatArray:
         """The inverse of :meth:`to_grid_frame`: world points (..., 2) (m)."""
-        return self.origin + np.asarray(offsets, dtype=float) @ self._rotation
+        return self.origin + _turn(np.asarray(offsets, dtype=float), self._rotation.T)
 
     def _grid_frame(self, poses: FloatArray) -> FloatArray:
         """Poses (..., 3) (x, y, heading) in the frame the cells are axis-aligned in:
@@ -272,7 +272,7 @@ class OccupancyGrid:
             return poses
         out = np.empty_like(poses)
         offset = poses[..., :2] - self.origin
-        out[..., :2] = self.origin + offset @ self._rotation.T
+        out[..., :2] = self.origin + _turn(offset, self._rotation)
         out[..., 2] = poses[..., 2] - self.yaw
         return out
 
@@ -392,3 +392,13 @@ def _blocks_of_runs(mask: BoolArray) -> tuple[IntArray, IntArray, IntArray, IntA
     run_block = np.empty(r.size, dtype=np.int64)
     run_block[order] = block_sorted
     return blocks, row, start, stop, run_block
+
+
+def _turn(v: FloatArray, rotation: FloatArray) -> FloatArray:
+    """``rotation @ v`` for vectors along the last axis (..., 2), elementwise: each row's
+    result depends on that row alone (a matrix product's rounding depends on how many
+    rows it is given, so a batch would not reproduce its candidates bit for bit)."""
+    x, y = v[..., 0], v[..., 1]
+    return np.stack(
+        [rotation[0, 0] * x + rotation[0, 1] * y, rotation[1, 0] * x + rotation[1, 1] * y], -1
+    )
