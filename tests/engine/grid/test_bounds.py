@@ -629,6 +629,20 @@ def test_region_integrals_of_all_item_sizes_and_both_sides_share_one_call(monkey
     assert np.all(lower <= upper) and np.any(lower > 1e-3)
 
 
+def _random_poses(
+    rng: np.random.Generator, positions: np.ndarray, d: int, scale: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Pose means at ``positions`` (with a random heading when d = 3), random
+    covariances of standard deviations about ``scale``, and a known heading when d = 2."""
+    steps = positions.shape[0]
+    mean = positions
+    if d == 3:
+        mean = np.column_stack([positions, rng.uniform(-math.pi, math.pi, steps)])
+    a = rng.normal(size=(steps, d, d)) * rng.uniform(*scale, (steps, 1, 1))
+    heading = rng.uniform(-3, 3, steps) if d == 2 else None
+    return mean, a @ a.transpose(0, 2, 1), heading
+
+
 @pytest.mark.parametrize("name", sorted(SHAPES))
 def test_blocks_of_uncertain_cells_count_once_against_brute_force(name: str, monkeypatch):
     """A band and a square of uncertain cells beside the poses: each block may count as
@@ -646,12 +660,8 @@ def test_blocks_of_uncertain_cells_count_once_against_brute_force(name: str, mon
     steps = 5
     local = np.column_stack([rng.uniform(0.3, 1.7, steps), rng.uniform(0.85, 1.05, steps)])
     c, s = math.cos(0.3), math.sin(0.3)
-    mean = grid.origin + local @ np.array([[c, s], [-s, c]])
-    if d == 3:
-        mean = np.column_stack([mean, rng.uniform(-math.pi, math.pi, steps)])
-    a = rng.normal(size=(steps, d, d)) * rng.uniform(0.02, 0.08, (steps, 1, 1))
-    cov = a @ a.transpose(0, 2, 1)
-    heading = rng.uniform(-3, 3, steps) if d == 2 else None
+    positions = grid.origin + local @ np.array([[c, s], [-s, c]])
+    mean, cov, heading = _random_poses(rng, positions, d, (0.02, 0.08))
     risk = gaussian_risk(grid, shape, mean, cov, heading=heading)
     n = 12_000
     mc = brute_force(grid, shape, mean, cov, heading, n, rng)
@@ -672,12 +682,8 @@ def test_a_state_in_a_batch_gets_the_bounds_it_gets_alone_on_a_rotated_grid(name
     p = np.where(rng.random((20, 20)) < 0.2, rng.choice([0.3, 0.7, 1.0], (20, 20)), 0.0)
     grid = OccupancyGrid(np.array([-1.0, 0.5]), 0.08, 20, 20, p.ravel(), yaw=1.443)
     steps = 7
-    mean = grid.origin + rng.uniform(-1.5, 1.5, (steps, 2))
-    if d == 3:
-        mean = np.column_stack([mean, rng.uniform(-math.pi, math.pi, steps)])
-    a = rng.normal(size=(steps, d, d)) * rng.uniform(0.005, 0.2, (steps, 1, 1))
-    cov = a @ a.transpose(0, 2, 1)
-    heading = rng.uniform(-3, 3, steps) if d == 2 else None
+    positions = grid.origin + rng.uniform(-1.5, 1.5, (steps, 2))
+    mean, cov, heading = _random_poses(rng, positions, d, (0.005, 0.2))
     together = gaussian_risk(grid, shape, mean, cov, heading=heading)
     for t in range(steps):
         alone = gaussian_risk(
