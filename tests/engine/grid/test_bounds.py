@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy import integrate, stats
 from scipy.spatial import ConvexHull
@@ -200,11 +200,14 @@ def test_a_wall_of_certain_cells_is_one_term_against_the_half_plane(yaw: float):
     hy=st.floats(0.02, 0.5),
     r=st.floats(0.0, 0.3),
 )
+@example(ox=0.0, oy=2.1592913963615704e-159, s1=0.25, s2=0.25, angle=0.0, hx=0.5, hy=0.5, r=0.0)
 def test_cheap_tier_is_an_upper_bound_of_the_region_mass(
     ox: float, oy: float, s1: float, s2: float, angle: float, hx: float, hy: float, r: float
 ):
     """The product-of-interval-masses bound is never below the region's mass (an
-    inscribed-polygon integral, itself below the exact mass)."""
+    inscribed-polygon integral, itself below the exact mass). The example: a centre
+    1e-159 m from the mean, whose unnormalized Mahalanobis direction had a subnormal
+    variance (the bound came out 3.7e-7 below the mass)."""
     v = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
     cov = v @ np.diag([s1**2, s2**2]) @ v.T
     kind = bounds_mod._Regions(r, r, None, None)
@@ -546,9 +549,10 @@ def test_nearby_items_are_those_of_the_truncation_box_by_brute_force():
 def test_refinement_and_lower_bookkeeping_against_direct_region_integrals(monkeypatch):
     """With the cheap tier replaced by the (valid, useless) bound 1, every item of a state
     with equal p is refined, so upper = sum_i p q_i^up + tail and lower = p q^lo of the
-    item with the largest q^up: checked against p_rounded_polygon_bound item by item. The
-    lower of a state is first guessed on its first cheap item and redone where the largest
-    moved: that path is taken here."""
+    item with the largest q^up (or of a runner-up within a factor 2 of it): checked
+    against p_rounded_polygon_bound item by item. The lower of a state is first guessed
+    on its first cheap item and redone where the largest moved: that path is taken
+    here."""
     from occrisk_service.engine import region
 
     rng = np.random.default_rng(8)
@@ -585,9 +589,14 @@ def test_refinement_and_lower_bookkeeping_against_direct_region_integrals(monkey
         )
         expected = np.sum(p[items] * q_up) + (tail if dropped[s] else 0.0)
         np.testing.assert_allclose(upper[s], min(expected, 1.0), rtol=1e-9, atol=1e-15)
-        top = int(np.argmax(p[items] * q_up))
+        value = p[items] * q_up
+        ranked = np.argsort(-value, kind="stable")
+        top = int(ranked[0])
         moved += top != 0
-        np.testing.assert_allclose(lower[s], p[items[top]] * q_lo[top], rtol=1e-9, atol=1e-15)
+        # The largest term's inner integral, or a runner-up's (the next 3, within 2x).
+        tried = [k for k in ranked[: bounds_mod._LOWER_TRIES] if value[k] >= 0.5 * value[top]]
+        expected_lower = max(p[items[k]] * q_lo[k] for k in tried)
+        np.testing.assert_allclose(lower[s], expected_lower, rtol=1e-9, atol=1e-15)
     assert moved > 0
 
 
@@ -695,3 +704,23 @@ def test_a_state_in_a_batch_gets_the_bounds_it_gets_alone_on_a_rotated_grid(name
         )
         for field in ("estimate", "upper_bound", "lower_bound", "ci95"):
             assert np.array_equal(getattr(alone, field)[0], getattr(together, field)[t]), (t, field)
+
+
+def test_lower_bound_tries_the_runners_up_of_a_near_tie():
+    """A turning rectangle (bounding radius 0.19 m, inscribed 0.075 m) at a certain cell
+    0.15 m away (its upper term ~1, its inner region empty) and on an uncertain cell
+    (p = 0.6, inside the inscribed disc): the lower bound comes from the second, ~0.6,
+    not ~0 from the first; both bounds hold against brute force."""
+    shape = rectangle(0.35, 0.15)
+    p = np.zeros((10, 10))
+    p[5, 6] = 1.0  # cell [0.6, 0.7] x [0.5, 0.6]
+    p[5, 4] = 0.6  # cell [0.4, 0.5] x [0.5, 0.6]: under the pose
+    grid = OccupancyGrid(np.zeros(2), 0.1, 10, 10, p.ravel())
+    mean = np.array([[0.45, 0.55, 0.3]])
+    cov = np.diag([1e-6, 1e-6, 0.5])[None]
+    risk = gaussian_risk(grid, shape, mean, cov)
+    n = 20_000
+    mc = brute_force(grid, shape, mean, cov, None, n, np.random.default_rng(2))
+    tol = mc_tolerance(mc, n)
+    assert risk.lower_bound[0] > 0.55, risk.lower_bound
+    assert risk.lower_bound[0] <= mc[0] + tol[0] and risk.upper_bound[0] >= mc[0] - tol[0]

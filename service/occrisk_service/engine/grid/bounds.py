@@ -167,6 +167,7 @@ GRID_LOWER_BOUND_METHOD = (
 _REL_TOL = 0.01
 _ABS_TOL = 1e-9
 _MAX_REFINED = 48
+_LOWER_TRIES = 4  # items per state whose inner region integral may give the lower bound
 _PASSES = 4
 # Sides of the circumscribed polygon of the rounded cell: its corners reach 1 / cos(pi /
 # 24) - 1 = 0.9% of the radius beyond the disc (measured median gap 1.5% of P, cost per
@@ -471,6 +472,20 @@ def _bounds_of(
             t = top[moved]
             q_lo[moved] = _region_mass(offset[t], half[t], cov[state[t]], heading[t], kind, "lower")
         lower[has] = p[top] * q_lo
+        # Near ties the largest term's inner region may hold far less than another's
+        # (a turning footprint's inscribed disc against its bounding one): the runners-up
+        # within a factor 2 of it are tried too, at most _LOWER_TRIES per state.
+        ranked_state = state_o[best]
+        rank = np.arange(best.size) - first[ranked_state]
+        top_value = np.zeros(s)
+        top_value[has] = value_o[best[first[has]]]
+        near = (
+            (rank >= 1) & (rank < _LOWER_TRIES) & (value_o[best] >= 0.5 * top_value[ranked_state])
+        )
+        if near.any():
+            t = order[best[near]]
+            q_near = _region_mass(offset[t], half[t], cov[state[t]], heading[t], kind, "lower")
+            np.maximum.at(lower, state[t], p[t] * q_near)
     return upper, lower
 
 
@@ -704,17 +719,23 @@ def _cheap_bound(
             best *= _box_mass(vec[st, :, k], lam[st, k], off, hf, hd, kind, vs)
         # The Mahalanobis direction to the centre, a = Sigma^{-1} (c - mean), and
         # b = (c - mean)^perp: a^T Sigma b = (c - mean) . b = 0.
+        # A centre within 1e-150 m of the mean has no direction worth the name (and its
+        # tiny vectors would reach subnormal variances): the principal axes serve.
         ok = (lam[st, 0] * _MAX_CONDITION >= lam[st, 1]) & (lam[st, 1] > 0)
-        ok &= np.any(off != 0.0, axis=1)
+        ok &= np.hypot(off[:, 0], off[:, 1]) > 1e-150
         if ok.any():
             sto, o = st[ok], -off[ok]  # c - mean
             v, lk = vec[sto], lam[sto]
             proj = np.einsum("pij,pi->pj", v, o)  # V^T (c - mean)
             a = np.einsum("pij,pj->pi", v, proj / lk)
             b = np.column_stack([-o[:, 1], o[:, 0]])
+            # Unit directions: the bound does not depend on their lengths.
+            a /= np.hypot(a[:, 0], a[:, 1])[:, None]
+            b /= np.hypot(b[:, 0], b[:, 1])[:, None]
+            pa = np.einsum("pij,pi->pj", v, a)
             pb = np.einsum("pij,pi->pj", v, b)
             vo = None if vs is None else vs[ok]
-            var_a, var_b = np.sum(proj * proj / lk, axis=1), np.sum(pb * pb * lk, axis=1)
+            var_a, var_b = np.sum(pa * pa * lk, axis=1), np.sum(pb * pb * lk, axis=1)
             prod = _box_mass(a, var_a, off[ok], hf[ok], hd[ok], kind, vo)
             prod *= _box_mass(b, var_b, off[ok], hf[ok], hd[ok], kind, vo)
             best[ok] = np.minimum(best[ok], prod)
