@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy import integrate
+from scipy import integrate, stats
 from scipy.spatial import ConvexHull
 
 from occrisk_service.engine.disc import p_disc
@@ -847,3 +847,26 @@ def test_rounded_boxes_reject_bad_input(kwargs, loc):
     with pytest.raises(InvalidInputError) as err:
         p_rounded_boxes_bound(**args)
     assert err.value.loc == loc
+
+
+@pytest.mark.parametrize("shift", range(6))
+def test_an_ulp_dent_of_a_minkowski_sum_changes_nothing(shift):
+    """A rectangle's Minkowski sum at heading pi/2 comes out with 2-ulp dents (x =
+    0.09999999999999998 then 0.1): the integral equals the clean rectangle's closed
+    form, whichever vertex comes first (it was 4x it)."""
+    dented = np.array(
+        [
+            [-0.1, -0.19999999999999998],
+            [0.09999999999999998, -0.19999999999999998],
+            [0.09999999999999998, -0.15],
+            [0.1, 0.19999999999999998],
+            [-0.09999999999999998, 0.19999999999999998],
+            [-0.09999999999999998, 0.15],
+        ]
+    )
+    mean = np.array([[0.11203493502287304, 0.16474507121790435]])
+    cov = np.diag([1e-4, 1.0])[None]
+    found = p_convex_polygon(mean, cov, np.roll(dented, shift, axis=0))[0]
+    px = stats.norm.cdf(0.1, mean[0, 0], 0.01) - stats.norm.cdf(-0.1, mean[0, 0], 0.01)
+    py = stats.norm.cdf(0.2, mean[0, 1], 1.0) - stats.norm.cdf(-0.2, mean[0, 1], 1.0)
+    assert found == pytest.approx(px * py, rel=1e-9)

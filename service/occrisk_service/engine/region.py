@@ -76,6 +76,7 @@ from .gaussian import as_planar_gaussians
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
+BoolArray = NDArray[np.bool_]
 
 __all__ = [
     "minkowski_sum",
@@ -749,7 +750,7 @@ def _p_polygon_rows(mean: FloatArray, cov: FloatArray, vertices: FloatArray) -> 
         return out
     # Scale lengths by a power of two (exact) so that each polygon has size ~1.
     _, e = np.frexp(np.max(np.ptp(vertices, axis=1), axis=1))
-    v = np.ldexp(vertices, e[:, None, None] * -1)
+    v = _without_flat_vertices(np.ldexp(vertices, e[:, None, None] * -1))
     m = np.ldexp(mean, -e[:, None])
     a = np.ldexp(cov[:, 0, 0], -2 * e)
     d = np.ldexp(cov[:, 1, 1], -2 * e)
@@ -790,6 +791,54 @@ def _p_polygon_rows(mean: FloatArray, cov: FloatArray, vertices: FloatArray) -> 
                 )
             out[ii] = _integrate(u, t)
     return np.clip(out, 0.0, 1.0)
+
+
+def _without_flat_vertices(v: FloatArray) -> FloatArray:
+    """Polygons (N, K, 2) with every vertex whose turn is within rounding of straight
+    (|e_in x e_out| <= 64 eps |e_in| |e_out|, the edges to the neighbouring distinct
+    vertices: collinear, or an ulp-sized dent of a Minkowski sum), and its repeats,
+    replaced by the last vertex kept before it (a repeat, which the integration
+    allows). A dent of 2 ulps at a corner of a rectangle made the chord construction
+    take the wrong edges: 4x the mass. The polygon moves by a sliver of relative width
+    ~1e-14."""
+    # Most polygons have no such vertex: one look at each vertex's own turn first.
+    e0, e1 = v - np.roll(v, 1, axis=1), np.roll(v, -1, axis=1) - v
+    cross = e0[..., 0] * e1[..., 1] - e0[..., 1] * e1[..., 0]
+    size = np.hypot(e0[..., 0], e0[..., 1]) * np.hypot(e1[..., 0], e1[..., 1])
+    if not np.any(np.abs(cross) <= 64.0 * _EPS * size):
+        return v
+    n, k = v.shape[:2]
+    rows = np.arange(n)[:, None]
+    distinct = np.any(v != np.roll(v, 1, axis=1), axis=2)  # not a repeat of the previous
+    if not distinct.any(axis=1).all():
+        return v  # a single point: left alone (validated polygons have area)
+    head = _last_at_or_before(distinct)  # the distinct vertex whose repeats j is among
+    before = _last_at_or_before(distinct)[rows, (head - 1) % k]
+    after = _first_at_or_after(distinct)[rows, (head + 1) % k]
+    e0, e1 = v[rows, head] - v[rows, before], v[rows, after] - v[rows, head]
+    cross = e0[..., 0] * e1[..., 1] - e0[..., 1] * e1[..., 0]
+    size = np.hypot(e0[..., 0], e0[..., 1]) * np.hypot(e1[..., 0], e1[..., 1])
+    keep = distinct & (np.abs(cross) > 64.0 * _EPS * size)
+    if keep.all() or not keep.any(axis=1).all():
+        return v
+    return v[rows, _last_at_or_before(keep)]
+
+
+def _last_at_or_before(mask: BoolArray) -> IntArray:
+    """Per row (N, K), the index of the last True at or before each position,
+    cyclically (the row's last True before its first); every row must hold one."""
+    k = mask.shape[1]
+    filled = np.maximum.accumulate(np.where(mask, np.arange(k), -1), axis=1)
+    return np.where(filled < 0, filled[:, -1:], filled)
+
+
+def _first_at_or_after(mask: BoolArray) -> IntArray:
+    """Per row (N, K), the index of the first True at or after each position,
+    cyclically (the row's first True after its last); every row must hold one."""
+    k = mask.shape[1]
+    index = np.where(mask, np.arange(k), k)[:, ::-1]
+    filled = np.minimum.accumulate(index, axis=1)[:, ::-1]
+    return np.where(filled >= k, filled[:, :1], filled)
 
 
 def _indicator(mean: FloatArray, v: FloatArray) -> FloatArray:

@@ -220,6 +220,25 @@ def test_cheap_tier_is_an_upper_bound_of_the_region_mass(
     assert outer[0] >= inner[0] - 1e-13
 
 
+@pytest.mark.parametrize(
+    "off", [[2.408429129511692e-09, -5.646704635222868e-10], [-3.58e-10, 1.91e-9]]
+)
+def test_cheap_tier_holds_when_the_minor_eigenvalue_rounds_to_zero(off):
+    """A PSD covariance whose minor eigenvalue (9.9e-18, exactly) comes out of eigh as 0:
+    the cheap tier widens each extent by the eigenvalues' rounding, so a nanometre box
+    beside the mean keeps a bound above its mass (1.8e-10 by the region integral and
+    mpmath; it was 0)."""
+    cov = np.array(
+        [[0.9126678074548391, 0.28232123669751763], [0.28232123669751763, 0.08733219254516084]]
+    )[None]
+    kind = bounds_mod._Regions(0.0, 0.0, None, None)
+    offset, half = np.array([off]), np.array([[1e-9, 1e-9]])
+    cheap = bounds_mod._cheap_bound(offset, half, cov, np.array([0]), np.zeros(1), kind)
+    inner = bounds_mod._region_mass(offset, half, cov, np.zeros(1), kind, "lower")
+    assert inner[0] > 1e-10
+    assert cheap[0] >= inner[0]
+
+
 # --------------------------------------------------------------------------- vs Monte Carlo
 
 

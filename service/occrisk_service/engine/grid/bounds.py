@@ -168,6 +168,7 @@ _REL_TOL = 0.01
 _ABS_TOL = 1e-9
 _MAX_REFINED = 48
 _LOWER_TRIES = 4  # items per state whose inner region integral may give the lower bound
+_TAIL_8 = math.erfc(8.0 / math.sqrt(2.0))  # P(|Z| > 8): see _box_mass
 _PASSES = 4
 # Sides of the circumscribed polygon of the rounded cell: its corners reach 1 / cos(pi /
 # 24) - 1 = 0.9% of the radius beyond the disc (measured median gap 1.5% of P, cost per
@@ -681,13 +682,20 @@ def _box_mass(
     heading: FloatArray,
     kind: _Regions,
     verts: FloatArray | None,
+    spread: FloatArray,
 ) -> FloatArray:
     """Mass of the region's extent along directions ``u`` (P, 2): ``u . x`` is normal
-    with variance ``var``; the region spans ``u . c + [-h_R(-u), h_R(u)]``."""
+    with variance ``var``; the region spans ``u . c + [-h_R(-u), h_R(u)]``.
+
+    ``var`` is computed: the true variance may differ by up to ``spread^2`` (P,)
+    (eigenvalues are exact to ~eps lambda_max; a true minor variance of 1e-17 came out
+    0). A normal of variance ``var +- spread^2`` differs from one of ``var`` by an
+    independent term of sd <= ``spread``, so the extent widened by ``8 spread`` holds
+    the mass up to ``erfc(8 / sqrt 2) = 1.2e-15``, which is added."""
     m = u[:, 0] * offset[:, 0] + u[:, 1] * offset[:, 1]  # u . (mean - c)
-    hi = _support(u[:, 0], u[:, 1], half, heading, kind, verts) - m
-    lo = -_support(-u[:, 0], -u[:, 1], half, heading, kind, verts) - m
-    return _interval_mass(lo, hi, np.sqrt(var))
+    hi = _support(u[:, 0], u[:, 1], half, heading, kind, verts) - m + 8.0 * spread
+    lo = -_support(-u[:, 0], -u[:, 1], half, heading, kind, verts) - m - 8.0 * spread
+    return _interval_mass(lo, hi, np.sqrt(var)) + _TAIL_8
 
 
 def _cheap_bound(
@@ -709,14 +717,16 @@ def _cheap_bound(
     used = np.unique(state)
     lam[used], vec[used] = np.linalg.eigh(cov[used])
     lam = np.maximum(lam, 0.0)
+    spread_all = np.sqrt(64.0 * _EPS * lam[:, 1])  # ascending: lam[:, 1] is the largest
     for start in range(0, offset.shape[0], _CHUNK_PAIRS):
         sl = slice(start, start + _CHUNK_PAIRS)
         st, off, hf, hd = state[sl], offset[sl], half[sl], heading[sl]
         vs = None if swept is None else swept[st]
+        spread = spread_all[st]
         # The principal axes of Sigma: independent projections.
         best = np.ones(off.shape[0])
         for k in (0, 1):
-            best *= _box_mass(vec[st, :, k], lam[st, k], off, hf, hd, kind, vs)
+            best *= _box_mass(vec[st, :, k], lam[st, k], off, hf, hd, kind, vs, spread)
         # The Mahalanobis direction to the centre, a = Sigma^{-1} (c - mean), and
         # b = (c - mean)^perp: a^T Sigma b = (c - mean) . b = 0.
         # A centre within 1e-150 m of the mean has no direction worth the name (and its
@@ -736,8 +746,9 @@ def _cheap_bound(
             pb = np.einsum("pij,pi->pj", v, b)
             vo = None if vs is None else vs[ok]
             var_a, var_b = np.sum(pa * pa * lk, axis=1), np.sum(pb * pb * lk, axis=1)
-            prod = _box_mass(a, var_a, off[ok], hf[ok], hd[ok], kind, vo)
-            prod *= _box_mass(b, var_b, off[ok], hf[ok], hd[ok], kind, vo)
+            sp = spread[ok]
+            prod = _box_mass(a, var_a, off[ok], hf[ok], hd[ok], kind, vo, sp)
+            prod *= _box_mass(b, var_b, off[ok], hf[ok], hd[ok], kind, vo, sp)
             best[ok] = np.minimum(best[ok], prod)
         out[sl] = np.minimum(best, 1.0)
     return out
