@@ -870,3 +870,10 @@ def test_an_ulp_dent_of_a_minkowski_sum_changes_nothing(shift):
     px = stats.norm.cdf(0.1, mean[0, 0], 0.01) - stats.norm.cdf(-0.1, mean[0, 0], 0.01)
     py = stats.norm.cdf(0.2, mean[0, 1], 1.0) - stats.norm.cdf(-0.2, mean[0, 1], 1.0)
     assert found == pytest.approx(px * py, rel=1e-9)
+    # Beside a row with nothing to drop, each row is what it is alone.
+    square = np.array([[0.0, 0.0], [0.3, 0.0], [0.3, 0.3], [0.0, 0.3], [0.0, 0.3], [0.0, 0.3]])
+    rows = p_convex_polygons(
+        np.concatenate([mean, mean]), np.concatenate([cov, cov]), np.stack([dented, square])
+    )
+    assert rows[0] == p_convex_polygon(mean, cov, dented)[0]
+    assert rows[1] == p_convex_polygon(mean, cov, square[:4])[0]

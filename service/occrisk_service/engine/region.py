@@ -810,8 +810,8 @@ def _without_flat_vertices(v: FloatArray) -> FloatArray:
     n, k = v.shape[:2]
     rows = np.arange(n)[:, None]
     distinct = np.any(v != np.roll(v, 1, axis=1), axis=2)  # not a repeat of the previous
-    if not distinct.any(axis=1).all():
-        return v  # a single point: left alone (validated polygons have area)
+    point = ~distinct.any(axis=1)  # a single point (an empty clip): left alone
+    distinct[point] = True
     head = _last_at_or_before(distinct)  # the distinct vertex whose repeats j is among
     before = _last_at_or_before(distinct)[rows, (head - 1) % k]
     after = _first_at_or_after(distinct)[rows, (head + 1) % k]
@@ -819,8 +819,9 @@ def _without_flat_vertices(v: FloatArray) -> FloatArray:
     cross = e0[..., 0] * e1[..., 1] - e0[..., 1] * e1[..., 0]
     size = np.hypot(e0[..., 0], e0[..., 1]) * np.hypot(e1[..., 0], e1[..., 1])
     keep = distinct & (np.abs(cross) > 64.0 * _EPS * size)
-    if keep.all() or not keep.any(axis=1).all():
-        return v
+    # Row by row (a row's polygon must not depend on the others): rows with nothing
+    # to drop, single points and rows that would keep no vertex stay as they are.
+    keep[point | ~keep.any(axis=1)] = True
     return v[rows, _last_at_or_before(keep)]
 
 
