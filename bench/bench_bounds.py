@@ -15,11 +15,10 @@ from __future__ import annotations
 
 import copy
 import json
-import statistics
-import time
 from pathlib import Path
 from typing import Any
 
+import run
 from occrisk import LocalRiskClient
 from occrisk_service.service.settings import Settings
 
@@ -69,16 +68,6 @@ SCENES = {
 }
 
 
-def median_seconds(calls: dict[str, Any]) -> dict[str, float]:
-    times: dict[str, list[float]] = {name: [] for name in calls}
-    for _ in range(ROUNDS):
-        for name, call in calls.items():
-            start = time.perf_counter()
-            call()
-            times[name].append(time.perf_counter() - start)
-    return {name: statistics.median(t) for name, t in times.items()}
-
-
 def main() -> None:
     # The long Monte Carlo runs exceed the default work limit on the grid scenes.
     client = LocalRiskClient(settings=Settings(max_work_seconds=120, deadline_s=300))
@@ -100,8 +89,8 @@ def main() -> None:
         sampled["monte_carlo"] = {"samples": SAMPLES, "seed": 1}
         mc = client.risk(sampled).trajectory.p_collision
         assert mc.monte_carlo is not None and mc.monte_carlo_ci95 is not None
-        seconds = median_seconds(
-            {bound: (lambda b=b: client.risk(b)) for bound, b in bodies.items()}
+        seconds = run.interleaved_medians(
+            {bound: (lambda b=b: client.risk(b)) for bound, b in bodies.items()}, ROUNDS
         )
         union, hunter = found["union"].upper_bound, found["hunter"].upper_bound
         lo, hi = mc.monte_carlo_ci95

@@ -802,10 +802,7 @@ def _without_flat_vertices(v: FloatArray) -> FloatArray:
     take the wrong edges: 4x the mass. The polygon moves by a sliver of relative width
     ~1e-14."""
     # Most polygons have no such vertex: one look at each vertex's own turn first.
-    e0, e1 = v - np.roll(v, 1, axis=1), np.roll(v, -1, axis=1) - v
-    cross = e0[..., 0] * e1[..., 1] - e0[..., 1] * e1[..., 0]
-    size = np.hypot(e0[..., 0], e0[..., 1]) * np.hypot(e1[..., 0], e1[..., 1])
-    if not np.any(np.abs(cross) <= 64.0 * _EPS * size):
+    if not np.any(_straight(v - np.roll(v, 1, axis=1), np.roll(v, -1, axis=1) - v)):
         return v
     n, k = v.shape[:2]
     rows = np.arange(n)[:, None]
@@ -813,16 +810,21 @@ def _without_flat_vertices(v: FloatArray) -> FloatArray:
     point = ~distinct.any(axis=1)  # a single point (an empty clip): left alone
     distinct[point] = True
     head = _last_at_or_before(distinct)  # the distinct vertex whose repeats j is among
-    before = _last_at_or_before(distinct)[rows, (head - 1) % k]
+    before = head[rows, (head - 1) % k]
     after = _first_at_or_after(distinct)[rows, (head + 1) % k]
-    e0, e1 = v[rows, head] - v[rows, before], v[rows, after] - v[rows, head]
-    cross = e0[..., 0] * e1[..., 1] - e0[..., 1] * e1[..., 0]
-    size = np.hypot(e0[..., 0], e0[..., 1]) * np.hypot(e1[..., 0], e1[..., 1])
-    keep = distinct & (np.abs(cross) > 64.0 * _EPS * size)
+    keep = distinct & ~_straight(v[rows, head] - v[rows, before], v[rows, after] - v[rows, head])
     # Row by row (a row's polygon must not depend on the others): rows with nothing
     # to drop, single points and rows that would keep no vertex stay as they are.
     keep[point | ~keep.any(axis=1)] = True
     return v[rows, _last_at_or_before(keep)]
+
+
+def _straight(e0: FloatArray, e1: FloatArray) -> BoolArray:
+    """Whether the turn from edge ``e0`` to ``e1`` (..., 2) is within rounding of none:
+    ``|e0 x e1| <= 64 eps |e0| |e1|`` (a zero-length edge included)."""
+    cross = e0[..., 0] * e1[..., 1] - e0[..., 1] * e1[..., 0]
+    size = np.hypot(e0[..., 0], e0[..., 1]) * np.hypot(e1[..., 0], e1[..., 1])
+    return np.abs(cross) <= 64.0 * _EPS * size
 
 
 def _last_at_or_before(mask: BoolArray) -> IntArray:

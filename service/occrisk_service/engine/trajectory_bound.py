@@ -613,8 +613,7 @@ def grid_chain_bounds(
     reach = robot_shape.bounding_radius
     tail = float(2.0 * math.erfc(GRID_CHAIN_SIGMAS / math.sqrt(2.0)))
     signs = np.array([[-1.0, -1.0], [-1.0, 1.0], [1.0, -1.0], [1.0, 1.0]])
-    jac = grid.to_grid_frame(np.eye(2)) - grid.to_grid_frame(np.zeros(2))  # rows: R(-yaw) e_k
-    rot = jac.T  # grid-frame offsets = rot @ world offsets
+    rot = grid.rotation  # grid-frame offsets = rot @ world offsets
     rows: list[tuple[int, IntArray, IntArray]] = []  # per belief: blocks, (block, state) pairs
     tails = []
     for belief in beliefs:
@@ -717,7 +716,7 @@ def _block_uppers(
     if isinstance(robot_shape, Circle) or robot_turns:
         radius = robot_shape.bounding_radius
         return region.p_rounded_boxes_bound(mean, cov, half, radius, "upper")
-    hull = grid.to_grid_frame(robot_shape.hull.vertices) - grid.to_grid_frame(np.zeros(2))
+    hull = robot_shape.hull.vertices @ grid.rotation.T  # the footprint in the grid's axes
     polys = {}
     for key in np.unique(half, axis=0):
         corner = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]) * key

@@ -138,7 +138,7 @@ def _gaussian_inputs(
         # The belief in the grid's frame: x' = o + R(-yaw)(x - o), heading' = heading -
         # yaw, so cov' = J cov J^T with J = R(-yaw) on the position block (exact).
         jac = np.eye(d)
-        jac[:2, :2] = grid._rotation
+        jac[:2, :2] = grid.rotation
         sigma = jac @ sigma @ jac.T
         sigma = 0.5 * (sigma + sigma.transpose(0, 2, 1))
     return fp, pose_mean, sigma, d

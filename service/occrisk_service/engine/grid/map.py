@@ -255,6 +255,11 @@ class OccupancyGrid:
         local = np.moveaxis(local, -1, 0) - self.origin  # (M, 4, 2) grid-frame offsets
         return self.origin + _turn(local, self._rotation.T)  # R(yaw) = R(-yaw)^T
 
+    @property
+    def rotation(self) -> FloatArray:
+        """R(-yaw) (2, 2), read-only: world directions to the grid's axes."""
+        return self._rotation
+
     def to_grid_frame(self, points: ArrayLike) -> FloatArray:
         """World points (..., 2) (m) as offsets from ``origin`` along the grid's axes,
         where cell (i, j) is ``[i h, (i+1) h] x [j h, (j+1) h]``."""
