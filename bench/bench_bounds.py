@@ -1,14 +1,16 @@
-"""Trajectory upper bounds against the Monte Carlo value, and what Hunter's bound costs.
+"""Trajectory bounds against the Monte Carlo value, and what the pairwise bounds cost.
 
 Run with ``.venv/bin/python bench/bench_bounds.py`` (about a minute). For each scene it
 prints the union bound, Hunter's bound (``"trajectory_bound": "hunter"``), the plain
 Monte Carlo estimate of the whole trajectory with its 95% interval (100,000 samples,
-one seed), the bounds' ratios to the estimate, and the median wall time of the analytic
-part alone (no sampling) with each bound, their calls alternated (this 2-core VM's speed
-drifts). Scenes: the examples with grids (``lesson_lab``: two obstacles and a map;
-``corridor``: a turning rectangle between walls), ``safe_pass`` (a pass by a Gaussian
-obstacle) and a point robot running along a wall of certain cells (a linear model: its
-Gaussian belief, and so both bounds, are exact, not linearized).
+one seed), the bounds' ratios to the estimate, the lower bounds (the largest single
+state's, and with ``"hunter"`` the pairwise one) and the median wall time of the
+analytic part alone (no sampling) with each mode, their calls alternated (this 2-core
+VM's speed drifts). Scenes: the examples with grids (``lesson_lab``: two obstacles and
+a map; ``corridor``: a turning rectangle between walls), ``safe_pass`` (a pass by a
+Gaussian obstacle), a point robot running along a wall of certain cells and one passing
+five Gaussian people in turn (linear models: their Gaussian beliefs, and so the
+bounds, are exact, not linearized).
 """
 
 from __future__ import annotations
@@ -65,6 +67,7 @@ SCENES = {
     "corridor": lambda: example("corridor"),
     "safe_pass": lambda: example("safe_pass"),
     "wall pass (point robot)": wall_pass,
+    "slalom (point robot, 5 people)": lambda: example("slalom"),
 }
 
 
@@ -73,9 +76,9 @@ def main() -> None:
     client = LocalRiskClient(settings=Settings(max_work_seconds=120, deadline_s=300))
     print(
         "| scene | union | Hunter | Monte Carlo (95% CI) | union / MC | Hunter / MC "
-        "| analytic time, union | with Hunter |"
+        "| largest state | pairwise lower | lower / MC | analytic time, union | with Hunter |"
     )
-    print("|---|---:|---:|---|---:|---:|---:|---:|")
+    print("|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|")
     for name, make in SCENES.items():
         body = make()
         bodies = {}
@@ -93,10 +96,12 @@ def main() -> None:
             {bound: (lambda b=b: client.risk(b)) for bound, b in bodies.items()}, ROUNDS
         )
         union, hunter = found["union"].upper_bound, found["hunter"].upper_bound
+        single, pairwise = (found[b].lower_bound or 0.0 for b in ("union", "hunter"))
         lo, hi = mc.monte_carlo_ci95
         print(
             f"| {name} | {union:.3g} | {hunter:.3g} | {mc.monte_carlo:.3g} ({lo:.3g}-{hi:.3g}) "
             f"| {union / mc.monte_carlo:.2f} | {hunter / mc.monte_carlo:.2f} "
+            f"| {single:.3g} | {pairwise:.3g} | {pairwise / mc.monte_carlo:.2f} "
             f"| {seconds['union'] * 1e3:.0f} ms | {seconds['hunter'] * 1e3:.0f} ms |"
         )
 

@@ -176,8 +176,9 @@ def _add_evaluation_options(command: argparse.ArgumentParser) -> None:
         choices=get_args(TrajectoryBound),
         default=None,
         help=(
-            "analytic trajectory upper bound: union, or hunter (tighter near obstacles and "
-            "grids, costs more); default: the scenario's, else union"
+            "analytic trajectory bounds: union, or hunter (a tighter upper bound near "
+            "obstacles and grids and a pairwise lower bound, costs more); default: the "
+            "scenario's, else union"
         ),
     )
     command.add_argument(

@@ -49,9 +49,10 @@ AnalyticKind = Literal["exact", "upper_bound", "estimate"]
 #: variance-reduced ones (conditional on the robot sample with randomized Sobol points;
 #: importance sampling toward the most likely collisions, for rare events).
 EstimatorName = Literal["plain", "conditional_qmc", "importance"]
-#: The analytic trajectory upper bound: the union bound over states and objects, or
-#: Hunter's bound over consecutive states (tighter near obstacles and grids, ~1-3 ms per
-#: pair).
+#: The analytic trajectory bounds: the union bound over states and objects (and the
+#: largest single state as the lower bound), or Hunter's bound over consecutive states
+#: (tighter near obstacles and grids, ~1-3 ms per pair) with the pairwise (de Caen,
+#: Dawson-Sankoff) lower bound.
 TrajectoryBound = Literal["union", "hunter"]
 
 
@@ -59,10 +60,11 @@ def _trajectory_bound_field() -> Any:
     return Field(
         default="union",
         description=(
-            "analytic trajectory upper bound: union (sum of the per-state terms) or hunter "
-            "(minus lower bounds on collision at consecutive states, a grid's rectangles of "
-            "cells counted once: tighter near obstacles and walls, about 1-3 ms per pair of "
-            "states that matters)"
+            "analytic trajectory bounds: union (upper: sum of the per-state terms; lower: the "
+            "largest one) or hunter (upper: minus lower bounds on collision at consecutive "
+            "states, a grid's rectangles of cells counted once: tighter near obstacles and "
+            "walls, about 1-3 ms per pair of states that matters; lower: also the pairwise "
+            "de Caen and Dawson-Sankoff bounds over the static Gaussian obstacles)"
         ),
     )
 
@@ -669,7 +671,8 @@ class Decision(_Model):
 class TrajectoryPCollision(_Model):
     """P(collision at any state with anything): the analytic ``upper_bound`` (the union
     bound, or Hunter's bound over consecutive states; ``upper_bound_method`` says which)
-    and largest-term ``lower_bound``; the Monte Carlo estimate of record with its Wilson
+    and ``lower_bound`` (the largest term, or with Hunter's bound a pairwise bound where
+    larger; ``lower_bound_method`` says which); the Monte Carlo estimate of record with its Wilson
     95% interval and its one-sided exact (Clopper-Pearson) 95% ``monte_carlo_upper_bound``;
     the ``decision`` bound; the other estimators' ``estimates``."""
 

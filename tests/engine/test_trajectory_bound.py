@@ -20,7 +20,7 @@ from occrisk_service.engine.grid import OccupancyGrid, gaussian_bounds, p_collis
 from occrisk_service.engine.motion import LinearModel, PointModel, Unicycle
 from occrisk_service.engine.moving import constant_velocity
 from occrisk_service.engine.obstacles import Obstacle
-from occrisk_service.engine.propagation import Belief, propagate
+from occrisk_service.engine.propagation import Belief, Uncertainty, propagate
 from occrisk_service.engine.region import minkowski_sum
 from occrisk_service.engine.shapes import Circle, Polygon, polygon, rectangle
 
@@ -351,9 +351,10 @@ def test_straight_pass_by_a_static_gaussian_obstacle_is_within_one_and_a_half():
 # --------------------------------------------------------------------------- lag covariance
 
 
-def test_lag_covariance_of_a_linear_model_matches_simulation():
-    """Belief.lag_cov (exact for a linear model) within 4 SE of the sample
-    cross-covariance Cov(x_t+1, x_t) of simulated trajectories."""
+def simulated_linear_model(steps: int, seed: int, count: int) -> tuple[Belief, np.ndarray]:
+    """A 4-state linear model (position, damped velocity) with process and control noise:
+    its belief and the deviations from their mean of ``count`` simulated trajectories,
+    (count, T+1, 4)."""
     dt = 0.2
     a = np.block([[np.eye(2), dt * np.eye(2)], [np.zeros((2, 2)), 0.9 * np.eye(2)]])
     b = np.vstack([0.5 * dt**2 * np.eye(2), dt * np.eye(2)])
@@ -368,12 +369,9 @@ def test_lag_covariance_of_a_linear_model_matches_simulation():
         process_noise=q,
         control_noise=mc,
     )
-    steps = 10
     controls = np.column_stack([np.sin(0.3 * np.arange(steps)), np.ones(steps)])
     belief = propagate(model, unc, controls)
-    assert belief.lag_cov is not None and belief.lag_cov.shape == (steps, 4, 4)
-    rng = np.random.default_rng(3)
-    count = 40_000
+    rng = np.random.default_rng(seed)
     x = rng.multivariate_normal(unc.mean0, unc.cov0, size=count)
     xs = [x]
     for t in range(steps):
@@ -381,7 +379,15 @@ def test_lag_covariance_of_a_linear_model_matches_simulation():
         x = x @ a.T + u @ b.T + rng.multivariate_normal(np.zeros(4), q, size=count)
         xs.append(x)
     d = np.stack(xs, axis=1)
-    d = d - d.mean(axis=0)
+    return belief, d - d.mean(axis=0)
+
+
+def test_lag_covariance_of_a_linear_model_matches_simulation():
+    """Belief.lag_cov (exact for a linear model) within 4 SE of the sample
+    cross-covariance Cov(x_t+1, x_t) of simulated trajectories."""
+    steps, count = 10, 40_000
+    belief, d = simulated_linear_model(steps, seed=3, count=count)
+    assert belief.lag_cov is not None and belief.lag_cov.shape == (steps, 4, 4)
     lag = np.einsum("nti,ntj->tij", d[:, 1:], d[:, :-1]) / (count - 1)
     var = np.diagonal(belief.cov, axis1=1, axis2=2)
     se = np.sqrt(var[1:, :, None] * var[:-1, None, :] + belief.lag_cov**2) / np.sqrt(count - 1)
@@ -391,10 +397,8 @@ def test_lag_covariance_of_a_linear_model_matches_simulation():
     np.testing.assert_allclose(position_lag, belief.lag_cov[:, :2, :2])
 
 
-def test_lag_covariance_of_the_unicycle_is_the_linearized_product():
-    """Unicycle with uncertain parameters: lag_cov_t = A_t Sigma_t + P_t Cov(theta, x_t)
-    with A, P from central finite differences of the step at the mean."""
-    model = Unicycle(dt=0.1)
+def uncertain_unicycle() -> tuple[Unicycle, Uncertainty]:
+    """A unicycle with process, control and parameter noise (both parameters uncertain)."""
     unc = uncertainty(
         3,
         2,
@@ -405,6 +409,13 @@ def test_lag_covariance_of_the_unicycle_is_the_linearized_product():
         parameter_mean=np.ones(2),
         parameter_cov=np.diag([0.04, 0.01]),
     )
+    return Unicycle(dt=0.1), unc
+
+
+def test_lag_covariance_of_the_unicycle_is_the_linearized_product():
+    """Unicycle with uncertain parameters: lag_cov_t = A_t Sigma_t + P_t Cov(theta, x_t)
+    with A, P from central finite differences of the step at the mean."""
+    model, unc = uncertain_unicycle()
     controls = np.column_stack([np.ones(12), 0.5 * np.sin(np.arange(12))])
     belief = propagate(model, unc, controls)
     lag = belief.lag_cov

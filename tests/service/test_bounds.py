@@ -63,6 +63,25 @@ def test_hunter_with_grids_is_within_one_and_a_half_of_monte_carlo(service, name
         assert sum(grid.p_collision.analytic_upper_bound) < 0.7
 
 
+def test_hunter_brings_the_pairwise_lower_bound(service):
+    """Five obstacles passed in turn: the pairwise lower bound is several times the
+    largest single state's, still below the Monte Carlo value (a linear model: the
+    Gaussian belief is exact; 4.5 SE), and labelled; the union mode keeps the largest
+    term. Measured: 0.041, 0.138 and 0.205."""
+    body = example("slalom")
+    body["trajectory_bound"] = "union"
+    union = service.risk(wire.RiskRequest.model_validate(body)).trajectory.p_collision
+    body["trajectory_bound"] = "hunter"
+    found = service.risk(wire.RiskRequest.model_validate(body)).trajectory.p_collision
+    assert union.lower_bound_method.startswith("largest single")
+    assert found.lower_bound_method.startswith("pairwise lower bound")
+    assert union.lower_bound is not None and found.lower_bound is not None
+    p = found.monte_carlo
+    se = (p * (1.0 - p) / body["monte_carlo"]["samples"]) ** 0.5
+    assert 3.0 * union.lower_bound < found.lower_bound <= p + 4.5 * se
+    assert found.lower_bound <= p <= found.upper_bound < union.upper_bound
+
+
 def test_a_batch_candidate_gets_the_hunter_bound_it_gets_alone(service):
     body = example("safe_pass")
     body["trajectory_bound"] = "hunter"

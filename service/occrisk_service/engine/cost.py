@@ -55,7 +55,9 @@ Terms, for T controls, N Monte Carlo samples, n state components:
   64-vertex star obstacle measured 1.7x a circle's), and for each grid
   ``trajectory_bound.GRID_CHAIN_PAIRS_PER_STEP`` pairs per step (its chains' cap; their
   per-state upper bounds follow the rectangles near the belief, like the grid bounds,
-  and are stopped by the deadline);
+  and are stopped by the deadline); with it the pairwise lower bound adds
+  :data:`LOWER_PAIR_UNITS` per pair of its pool (``trajectory_lower_bound.POOL`` events:
+  66 pairs);
 - ``filter_states``: closed loop only (robot.feedback), N (T+1) (2 + k + k^2 / 12)
   with k the measurement components of all sensors (2 per landmark): each sampled
   trajectory runs its own EKF (a k x k solve per sample and update). Measured on the
@@ -72,6 +74,7 @@ from . import grid as grid_mod
 from .geometry import part_plan
 from .shapes import Circle, Shape
 from .trajectory_bound import GRID_CHAIN_PAIRS_PER_STEP
+from .trajectory_lower_bound import POOL as LOWER_BOUND_POOL
 
 #: Seconds per unit of each term, from ``bench/cost_model.py`` on the reference machine
 #: (CPU time; between the median and the largest measured case, so that the estimate
@@ -119,6 +122,10 @@ CELL_EDGE_WEIGHT = 0.25
 HULL_OVERLAP_FRACTION = 0.25
 #: Analytic units of one pair of consecutive states of Hunter's bound (per obstacle).
 PAIR_UNITS = 300
+#: Analytic units of one pair of the pairwise lower bound (two orders of conditioning,
+#: 36 cells each: a 4-edge polygon integral and, for the heavier cells, a disc integral;
+#: measured 1.2-1.5 ms a pair).
+LOWER_PAIR_UNITS = 400
 #: Steps up to which the conditional estimator simulates each state on its own path.
 CONDITIONAL_STEPS = 100
 
@@ -223,7 +230,8 @@ def work_estimate(
     estimators : sequence of str
         The Monte Carlo estimators run (``MonteCarloOptions.estimators``).
     pair_bounds : bool
-        Whether Hunter's pairwise trajectory bound is computed.
+        Whether the pairwise trajectory bounds (Hunter's upper bound, the pairwise lower
+        bound) are computed.
 
     Returns
     -------
@@ -258,6 +266,9 @@ def work_estimate(
     pair_weight = sum(weights[moving_obstacles:])
     # A grid's chains integrate at most GRID_CHAIN_PAIRS_PER_STEP pairs per step.
     grid_pairs = float(GRID_CHAIN_PAIRS_PER_STEP * len(grid_list))
+    # The pairwise lower bound: all pairs of its pool of (state, static obstacle) events.
+    pool = min(LOWER_BOUND_POOL, states * (len(obstacle_shapes) - moving_obstacles))
+    lower_pairs = float(pool * (pool - 1) // 2)
     return WorkEstimate(
         {
             "sample_states": sampled * states * state_dim,
@@ -265,7 +276,12 @@ def work_estimate(
             "fcl_queries": sampled * states * fcl,
             "analytic_evaluations": float(states)
             * sum(_region_edges(robot_shape, o) for o in obstacle_shapes)
-            + (float(steps) * PAIR_UNITS * (pair_weight + grid_pairs) if pair_bounds else 0.0),
+            + (
+                float(steps) * PAIR_UNITS * (pair_weight + grid_pairs)
+                + LOWER_PAIR_UNITS * lower_pairs
+                if pair_bounds
+                else 0.0
+            ),
             "grid_cell_tests": float(cells)
             * states
             * (grid_mod.GAUSSIAN_DEFAULT_POINTS + sampled + 2.0 * conditional)

@@ -7,6 +7,8 @@ it, so a matrix accepted anywhere is accepted everywhere.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -14,6 +16,8 @@ from ._float import det2
 from .errors import InvalidInputError
 
 FloatArray = NDArray[np.float64]
+
+_EPS = float(np.finfo(float).eps)
 
 #: Symmetry tolerance, relative to the matrix's largest |entry|.
 SYMMETRY_RTOL = 1e-9
@@ -258,3 +262,105 @@ def sample_normal(
     """
     z = rng.standard_normal((size, mean.shape[0]))
     return mean + z @ covariance_factor(cov).T
+
+
+@dataclass(frozen=True)
+class Regression:
+    """``r1 = A r0 + w`` with ``w ~ N(wbar, S_w)`` independent of ``r0``, for N pairs of
+    jointly Gaussian planar vectors, with the rounding allowances of the computed terms.
+
+    Attributes
+    ----------
+    amat : array (N, 2, 2)
+        ``A = C S0^{-1}`` (0 where ``S0 = 0``: r0 is then constant).
+    wbar : array (N, 2)
+        ``m1 - A m0`` (m).
+    cov : array (N, 2, 2)
+        ``S_hat``, the computed ``S_w = S1 - A S0 A^T`` deflated by ``delta``: the true
+        residual is ``N(wbar, S_hat) + e`` with ``e`` independent, ``N(0, <= 2 delta I)``,
+        so ``|e| <= 12 sqrt(2 delta)`` but with probability ``exp(-72)``.
+    eigenvalues, eigenvectors : arrays (N, 2), (N, 2, 2)
+        Of ``S_hat`` (``cov = V diag(w) V^T``).
+    delta : array (N,)
+        The deflation (m^2): more than the rounding of ``S_w``.
+    slack : array (N,)
+        Bound on how far rounding of ``A`` and ``wbar`` (plus ``|e|``) moves
+        ``A r + wbar`` for ``|r - m0| <= reach`` (m).
+    norm : array (N,)
+        Spectral norm of ``A``.
+    usable : array (N,) of bool
+        False where ``cond(S0) > 1e12`` (no regression is attempted: ``A = 0``).
+    """
+
+    amat: FloatArray
+    wbar: FloatArray
+    cov: FloatArray
+    eigenvalues: FloatArray
+    eigenvectors: FloatArray
+    delta: FloatArray
+    slack: FloatArray
+    norm: FloatArray
+    usable: NDArray[np.bool_]
+
+
+#: S0 more ill-conditioned than this: no regression (see :func:`regression`).
+REGRESSION_COND_MAX = 1e12
+
+
+def regression(
+    m0: FloatArray,
+    s0: FloatArray,
+    m1: FloatArray,
+    s1: FloatArray,
+    cross: FloatArray,
+    reach: FloatArray,
+) -> Regression:
+    """Regress ``r1`` on ``r0`` for N pairs of jointly Gaussian planar vectors.
+
+    ``r0 ~ N(m0, S0)``, ``r1 ~ N(m1, S1)``, ``Cov(r1, r0) = cross``: then
+    ``r1 = A r0 + w`` with ``A = C S0^{-1}``, ``w ~ N(m1 - A m0, S1 - A S0 A^T)``
+    independent of ``r0``.
+
+    Rounding (of ``A`` above all: relative error ~cond(S0) eps) leaves the computed
+    ``S_w`` within ``delta I`` of the true residual covariance, ``delta = 64 eps (1 +
+    cond(S0) (1 + |A|)^2) max(tr S1, |A|^2 tr S0)``; it is deflated by ``delta`` (see
+    :class:`Regression`). ``slack = 64 eps (cond |A| reach + reach + |m1| + |A| |m0|) +
+    12 sqrt(2 delta)`` covers the rounding of ``A r + wbar`` for ``|r - m0| <= reach`` and
+    the remainder ``e``.
+
+    Parameters
+    ----------
+    m0, m1 : arrays (N, 2)
+    s0, s1, cross : arrays (N, 2, 2)
+    reach : array (N,)
+        Largest ``|r - m0|`` the caller evaluates ``A r + wbar`` at (m).
+    """
+    s0 = 0.5 * (s0 + s0.transpose(0, 2, 1))
+    s1 = 0.5 * (s1 + s1.transpose(0, 2, 1))
+    a, b, d = s0[:, 0, 0], s0[:, 0, 1], s0[:, 1, 1]
+    half = np.hypot(0.5 * (a - d), b)
+    lam_max = np.maximum(0.5 * (a + d) + half, 0.0)
+    det = a * d - b * b
+    lam_min = np.where(lam_max > 0.0, det / np.where(lam_max > 0.0, lam_max, 1.0), 0.0)
+    zero = lam_max == 0.0
+    well = zero | (lam_min * REGRESSION_COND_MAX > lam_max)
+    cond = np.where(zero, 1.0, lam_max / np.where(well & ~zero, lam_min, 1.0))
+    # A = C S0^{-1} (2 x 2 adjugate); S0 = 0: r0 is constant, A = 0 exactly.
+    inv = np.empty_like(s0)
+    safe_det = np.where(well & ~zero, det, 1.0)
+    inv[:, 0, 0], inv[:, 1, 1] = d / safe_det, a / safe_det
+    inv[:, 0, 1] = inv[:, 1, 0] = -b / safe_det
+    amat = np.where((well & ~zero)[:, None, None], cross @ inv, 0.0)
+    wbar = m1 - np.einsum("nij,nj->ni", amat, m0)
+    sw = s1 - amat @ s0 @ amat.transpose(0, 2, 1)
+    sw = 0.5 * (sw + sw.transpose(0, 2, 1))
+    norm = np.linalg.norm(amat, ord=2, axis=(1, 2))
+    scale = np.maximum(np.trace(s1, axis1=1, axis2=2), norm**2 * np.trace(s0, axis1=1, axis2=2))
+    delta = 64.0 * _EPS * (1.0 + cond * (1.0 + norm) ** 2) * np.maximum(scale, 0.0)
+    w_val, w_vec = np.linalg.eigh(sw)
+    w_val = np.maximum(w_val - delta[:, None], 0.0)
+    slack = 64.0 * _EPS * (
+        cond * norm * reach + reach + np.hypot(*m1.T) + norm * np.hypot(*m0.T)
+    ) + 12.0 * np.sqrt(2.0 * delta)
+    cov = (w_vec * w_val[:, None, :]) @ w_vec.transpose(0, 2, 1)
+    return Regression(amat, wbar, cov, w_val, w_vec, delta, slack, norm, well)

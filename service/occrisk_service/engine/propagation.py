@@ -30,6 +30,8 @@ from numpy.typing import NDArray
 from .motion import MotionModel
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+BoolArray = NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,10 @@ class Belief:
     lag_cov : array (T, n, n) or None
         Cov(x_{t+1}, x_t) for t = 0..T-1 (state units squared), or None where it is not
         known (then no bound may use pairs of states).
+    transition : array (T, n, n + p) or None
+        ``[A_t | P_t]``, the state rows of the step Jacobian F_t of the augmented state
+        (x, theta), for t = 0..T-1, or None where not known: with it
+        :func:`position_cross_covs` gives Cov(p_t, p_s) for any s <= t.
     """
 
     mean: FloatArray
@@ -82,6 +88,7 @@ class Belief:
     parameter_cross_cov: FloatArray
     exact: bool
     lag_cov: FloatArray | None = None
+    transition: FloatArray | None = None
 
     @property
     def position_mean(self) -> FloatArray:
@@ -159,6 +166,7 @@ def propagate_many(
     means = np.empty((count, steps + 1, n))
     covs = np.empty((count, steps + 1, n + p, n + p))
     lags = np.empty((count, steps, n, n))
+    transitions = np.empty((count, steps, n, n + p))
     means[:, 0] = uncertainty.mean0
     covs[:, 0] = 0.0
     covs[:, 0, :n, :n] = uncertainty.cov0
@@ -170,6 +178,7 @@ def propagate_many(
         jac = model.jacobians(x, u, theta)
         f[:, :n, :n] = jac.state
         f[:, :n, n:] = jac.parameters
+        transitions[:, t] = f[:, :n]
         v = jac.control
         # Cov(z_{t+1}, z_t) = F Sigma_t: the step's noise is independent of z_t.
         lag = f @ covs[:, t]
@@ -191,6 +200,73 @@ def propagate_many(
             covs[c, :, :n, n:].copy(),
             exact=model.linear,
             lag_cov=lags[c],
+            transition=transitions[c],
         )
         for c in range(count)
     ]
+
+
+def position_cross_covs(
+    belief: Belief, earlier: IntArray, later: IntArray
+) -> tuple[FloatArray, BoolArray]:
+    """Cov(p_t, p_s) of the planar positions for pairs of states s <= t.
+
+    From the recursion of :func:`propagate`: with Phi(t, s) = F_{t-1} ... F_s the
+    augmented transition, Cov(z_t, z_s) = Phi(t, s) Sigma_s (the noise of steps s..t-1
+    is independent of z_s), whose state block is Phi_xx Sigma_xx,s + Phi_xtheta
+    Cov(theta, x_s). Exact for linear models, first order otherwise. Without
+    ``belief.transition`` only s = t and, with ``lag_cov``, t = s + 1 are known.
+
+    Parameters
+    ----------
+    belief : Belief
+    earlier, later : int arrays (N,)
+        States s and t, 0 <= s <= t <= T.
+
+    Returns
+    -------
+    cross : array (N, 2, 2)
+        Cov(p_t, p_s) (m^2); zeros where unknown.
+    known : bool array (N,)
+    """
+    s, t = np.asarray(earlier, dtype=np.intp), np.asarray(later, dtype=np.intp)
+    if s.shape != t.shape or s.ndim != 1 or np.any(s > t) or np.any(s < 0):
+        raise ValueError("earlier and later must be (N,) state indices with earlier <= later")
+    if np.any(t >= belief.mean.shape[0]):
+        raise ValueError(f"state indices must be below {belief.mean.shape[0]}")
+    n = belief.mean.shape[1]
+    cross = np.zeros((s.size, 2, 2))
+    known = s == t
+    cross[known] = belief.cov[s[known], :2, :2]
+    if belief.transition is None:
+        if belief.lag_cov is not None:
+            lag = t == s + 1
+            cross[lag] = belief.lag_cov[s[lag], :2, :2]
+            known = known | lag
+        return cross, known
+    trans = belief.transition
+    todo = np.flatnonzero(s < t)
+    if todo.size == 0:
+        return cross, known
+    # One Phi(., s) per distinct s, stepped forward together; read off at each t.
+    starts = np.unique(s[todo])
+    p = trans.shape[2] - n
+    phi = np.zeros((starts.size, n, n + p))
+    phi[:, :, :n] = np.eye(n)
+    first, last = int(starts[0]), int(t[todo].max())
+    for step in range(first, last):
+        active = starts <= step
+        # Phi(step + 1, s) = F_step Phi(step, s): [A Phi_xx, A Phi_xtheta + P].
+        a, b = trans[step, :, :n], trans[step, :, n:]
+        new_xx = a @ phi[active, :, :n]
+        new_xt = a @ phi[active, :, n:] + b
+        phi[active, :, :n], phi[active, :, n:] = new_xx, new_xt
+        hit = todo[t[todo] == step + 1]
+        if hit.size:
+            f = phi[np.searchsorted(starts, s[hit])]
+            sigma_xx = belief.cov[s[hit]]
+            sigma_tx = belief.parameter_cross_cov[s[hit]].transpose(0, 2, 1)
+            full = f[:, :, :n] @ sigma_xx + f[:, :, n:] @ sigma_tx
+            cross[hit] = full[:, :2, :2]
+    known[todo] = True
+    return cross, known

@@ -9,6 +9,8 @@ Trajectory level. Let A_{t,k} be "collision at state t with object k". Then
 
 The right-hand side (union bound) is reported as ``upper_bound``; the left-hand
 side, from exact per-step terms or per-step lower bounds only, as ``lower_bound``.
+With ``trajectory_bound="hunter"`` the upper bound is Hunter's (:mod:`trajectory_bound`)
+and the lower bound also the pairwise one (:mod:`trajectory_lower_bound`) where larger.
 Both are bounds on the Gaussian belief's probability; grid terms are estimates,
 so a bound involving grids inherits their (small, stated) estimation error. The
 Monte Carlo estimate over whole sampled trajectories, with every static quantity
@@ -63,6 +65,7 @@ from .trajectory_bound import (
     pair_case,
     pair_lower_bounds,
 )
+from .trajectory_lower_bound import PAIRWISE_LOWER_METHOD, pairwise_lower_bound
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -658,9 +661,13 @@ def _assess_all(
     check_deadline(deadline)
     pairs: list[list[FloatArray]] = [[] for _ in candidates]
     grid_chains: list[list[float]] = [[] for _ in candidates]
+    lowers: list[float | None] = [None] * len(candidates)
     if trajectory_bound == "hunter":
         pairs = _pair_terms(candidates, predictions, world, obstacle_analytic)
         grid_chains = _grid_chain_terms(candidates, predictions, world.grids, deadline)
+        lowers = _pairwise_lowers(
+            candidates, predictions, world, obstacle_analytic, grid_analytic, deadline
+        )
     sampled: list[_Sampled | None] = [None] * len(candidates)
     if monte_carlo is not None and "plain" in monte_carlo.estimators:
         sampled = list(
@@ -675,6 +682,7 @@ def _assess_all(
             grid_analytic,
             pairs,
             grid_chains,
+            lowers,
             sampled,
             others,
             strict=True,
@@ -802,6 +810,35 @@ def _pair_terms(
     return pair_lower_bounds(cases, upper_terms=uppers, skip_fraction=PAIR_SKIP_FRACTION)
 
 
+def _pairwise_lowers(
+    candidates: Sequence[Candidate],
+    predictions: Sequence[PropagationReport],
+    world: World,
+    obstacle_analytic: Sequence[Sequence[_ObstacleAnalytic]],
+    grid_analytic: Sequence[Sequence[grid_mod.GridGaussianRisk]],
+    deadline: Deadline | None,
+) -> list[float | None]:
+    """The pairwise lower bound on P(any collision) over the static Gaussian obstacles of
+    every candidate (:func:`trajectory_lower_bound.pairwise_lower_bound`)."""
+    out: list[float | None] = []
+    for c, p, analytic, grids in zip(
+        candidates, predictions, obstacle_analytic, grid_analytic, strict=True
+    ):
+        check_deadline(deadline)
+        found = pairwise_lower_bound(
+            c.robot.shape,
+            p.belief,
+            world.obstacles,
+            [m for m, _, _ in analytic],
+            [cov for _, cov, _ in analytic],
+            [a.value if a.kind == "exact" else a.lower_bound for _, _, a in analytic],
+            [a.value for _, _, a in analytic],
+            floor=max((float(np.max(g.lower_bound)) for g in grids), default=0.0),
+        )
+        out.append(found.value if found.events.size > 1 else None)
+    return out
+
+
 def _grid_chain_terms(
     candidates: Sequence[Candidate],
     predictions: Sequence[PropagationReport],
@@ -910,6 +947,7 @@ def _report(
     grid_analytic: list[grid_mod.GridGaussianRisk],
     pairs: list[FloatArray],
     grid_chains: list[float],
+    pairwise_lower: float | None,
     sampled: _Sampled | None,
     others: list[EstimatorResult],
 ) -> RiskReport:
@@ -931,6 +969,10 @@ def _report(
     lower_terms += [a.lower_bound for _, _, a in obstacle_analytic if a.lower_bound is not None]
     lower_terms += [g.lower_bound for g in grid_analytic]
     lower = max((float(np.max(t)) for t in lower_terms), default=0.0) if terms else 0.0
+    pairwise = pairwise_lower is not None and pairwise_lower > lower
+    if pairwise:
+        assert pairwise_lower is not None
+        lower = pairwise_lower
 
     obstacle_mc: list[tuple[FloatArray, FloatArray] | None] = [None] * len(obstacles)
     grid_mc: list[tuple[FloatArray, FloatArray] | None] = [None] * len(grids)
@@ -979,7 +1021,7 @@ def _report(
         upper,
         (HUNTER_METHOD if hunter else UNION_BOUND_METHOD) + note,
         lower if lower_terms else None,
-        MAX_LOWER_BOUND_METHOD + note,
+        (PAIRWISE_LOWER_METHOD if pairwise else MAX_LOWER_BOUND_METHOD) + note,
         decide(upper, belief.exact, mc_upper),
         monte_carlo=None if trajectory_mc is None else trajectory_mc[0],
         monte_carlo_ci95=None if trajectory_mc is None else trajectory_mc[1],

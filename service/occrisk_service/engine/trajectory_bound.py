@@ -73,8 +73,9 @@ reach of K from m_t) for the rounding of A and wbar; S_w is deflated by delta =
 rounding), the remainder, a Gaussian of covariance <= 2 delta I, is covered by a further
 12 sqrt(2 delta) (it is larger with probability exp(-72)); and
 :data:`PAIR_LOWER_BOUND_ERROR` (1e-12) is subtracted from each L.
-Pairs with cond(S_t) > 1e12 (a rank-deficient relative covariance) get L = 0, as do
-moving obstacles, beliefs without a lag covariance, and shapes without an inner region
+Pairs with cond(S_t) > 1e12 (:data:`gaussian.REGRESSION_COND_MAX`: a rank-deficient
+relative covariance) get L = 0, as do moving obstacles, beliefs without a lag covariance,
+and shapes without an inner region
 (a turning robot that does not contain its own origin).
 """
 
@@ -92,6 +93,7 @@ from . import region
 from .deadline import Deadline
 from .deadline import check as check_deadline
 from .errors import InvalidInputError
+from .gaussian import regression
 from .grid import OccupancyGrid
 from .obstacles import Obstacle
 from .propagation import Belief
@@ -137,8 +139,6 @@ HUNTER_METHOD = (
 #: Absolute floating allowance subtracted from every pair lower bound.
 PAIR_LOWER_BOUND_ERROR = 1e-12
 _SHRINK = 1e-9  # relative shrink of K towards its centroid (absorbs rounding)
-_COND_MAX = 1e12  # S_t this ill-conditioned: no pair term
-_EPS = float(np.finfo(float).eps)
 _CHUNK_PAIRS = 256  # pairs per vectorized block (x cells rows)
 _CHUNK_ROWS = 8192  # grid chains: (belief, rectangle, state) rows per region call
 DEFAULT_EPS = (1.25, 2.25, 3.5)
@@ -749,34 +749,12 @@ def _pair_bounds(
 ) -> FloatArray:
     """The pair lower bounds (N,) for rows of moments and inner polygons (N, M, 2)."""
     n = m0.shape[0]
+    # Rounding of A and wbar moves A r + wbar by at most the slack for r in K; plus |e|.
+    reach = np.max(np.hypot(*np.moveaxis(poly - m0[:, None], -1, 0)), axis=1)
+    reg = regression(m0, s0, m1, s1, c, reach)
+    amat, wbar, well = reg.amat, reg.wbar, reg.usable
+    w_val, w_vec = reg.eigenvalues, reg.eigenvectors
     s0 = 0.5 * (s0 + s0.transpose(0, 2, 1))
-    s1 = 0.5 * (s1 + s1.transpose(0, 2, 1))
-    a, b, d = s0[:, 0, 0], s0[:, 0, 1], s0[:, 1, 1]
-    half = np.hypot(0.5 * (a - d), b)
-    lam_max = np.maximum(0.5 * (a + d) + half, 0.0)
-    det = a * d - b * b
-    lam_min = np.where(lam_max > 0.0, det / np.where(lam_max > 0.0, lam_max, 1.0), 0.0)
-    zero = lam_max == 0.0
-    well = zero | (lam_min * _COND_MAX > lam_max)
-    cond = np.where(zero, 1.0, lam_max / np.where(well & ~zero, lam_min, 1.0))
-    # A = C S0^{-1} (2 x 2 adjugate); S0 = 0: r_t is constant, A = 0 exactly.
-    inv = np.empty_like(s0)
-    safe_det = np.where(well & ~zero, det, 1.0)
-    inv[:, 0, 0], inv[:, 1, 1] = d / safe_det, a / safe_det
-    inv[:, 0, 1] = inv[:, 1, 0] = -b / safe_det
-    amat = np.where((well & ~zero)[:, None, None], c @ inv, 0.0)
-    wbar = m1 - np.einsum("nij,nj->ni", amat, m0)
-    sw = s1 - amat @ s0 @ amat.transpose(0, 2, 1)
-    sw = 0.5 * (sw + sw.transpose(0, 2, 1))
-    a_norm = np.linalg.norm(amat, ord=2, axis=(1, 2))
-    # Rounding (of A above all: relative error ~cond(S_t) eps) leaves the computed S_w
-    # within delta I of the true residual covariance. Deflate by delta: S_hat <= S_true,
-    # so w - wbar = S_hat^{1/2} z + e, z ~ N(0, I), e ~ N(0, <= 2 delta I) independent,
-    # and |e| <= 12 sqrt(2 delta) but with probability exp(-72) (absorbed).
-    scale = np.maximum(np.trace(s1, axis1=1, axis2=2), a_norm**2 * np.trace(s0, axis1=1, axis2=2))
-    delta = 64.0 * _EPS * (1.0 + cond * (1.0 + a_norm) ** 2) * np.maximum(scale, 0.0)
-    w_val, w_vec = np.linalg.eigh(sw)
-    w_val = np.maximum(w_val - delta[:, None], 0.0)
 
     # Half-planes of K: outward unit normals and offsets (N, M).
     e = np.roll(poly, -1, axis=1) - poly
@@ -784,11 +762,7 @@ def _pair_bounds(
     nrm = np.stack([e[..., 1], -e[..., 0]], axis=-1) / np.where(length > 0, length, 1.0)[..., None]
     off = np.einsum("nmj,nmj->nm", nrm, poly)
     keep_edge = length > 0.0
-    # Rounding of A and wbar moves A r + wbar by at most this for r in K; plus |e|.
-    reach = np.max(np.hypot(*np.moveaxis(poly - m0[:, None], -1, 0)), axis=1)
-    mu = 64.0 * _EPS * (
-        cond * a_norm * reach + reach + np.hypot(*m1.T) + a_norm * np.hypot(*m0.T)
-    ) + 12.0 * np.sqrt(2.0 * delta)
+    mu = reg.slack
     # n' = S_w^{1/2} n: the whitened residual z = S_w^{-1/2} (w - wbar) is N(0, I), and
     # the support of a cell C of z-space in direction n is h_C(n') (|n'| times the
     # largest cosine reached in the cell, at its outer or, if negative, inner radius).
