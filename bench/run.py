@@ -730,9 +730,10 @@ def server_cpu(server: Server, fn: Callable[[], object]) -> float:
 
 
 def s3_rows(server: Server, ref: str) -> tuple[list[Comparison], str]:
-    """S3: one batch against 50 singles; with a warm world ref against no grid and
-    against the inline world: timed in alternation. Also a note with the server's CPU
-    time for the batch and for the 50 singles."""
+    """S3: one batch against 50 singles; with a warm world ref against no grid, against
+    the inline world and against the inline world less its upload: timed in
+    alternation. Also a note with the server's CPU time for the batch and for the 50
+    singles."""
     s3 = load("S3")
     singles = [encode(r) for r in singles_of_batch(s3)]
     no_grid = {**s3, "world": {"obstacles": s3["world"]["obstacles"], "grids": []}}
@@ -741,6 +742,9 @@ def s3_rows(server: Server, ref: str) -> tuple[list[Comparison], str]:
         "singles": lambda: [server.post("/v1/risk", b) for b in singles],
         "ref": poster(server, "/v1/risk/batch", {**s3, "world": {"ref": ref}}),
         "no grid": poster(server, "/v1/risk/batch", no_grid),
+        # The world's upload alone: POST /v1/worlds of the stored world (sent, parsed,
+        # validated and hashed; its preprocessed form is already cached).
+        "upload": poster(server, "/v1/worlds", s3["world"]),
     }
     # The grid's own work (its analytic bounds and estimate, its Monte Carlo cell tests),
     # in process: the same batch by a warm ref and without the grid, no HTTP or JSON.
@@ -778,6 +782,13 @@ def s3_rows(server: Server, ref: str) -> tuple[list[Comparison], str]:
             t["ref"],
             t["inline"],
             "the same batch with the world inline (grid parsed every call)",
+        ),
+        Comparison(
+            "S3 batch, warm world ref, vs inline less the upload",
+            t["ref"],
+            t["inline"] - t["upload"],
+            f"the inline batch less one POST /v1/worlds of its world "
+            f"({format_seconds(t['upload'])}): the literal reading of the target",
         ),
     ]
     return rows, note

@@ -120,6 +120,32 @@ def test_pair_upper_bounds_of_independent_vectors_are_near_the_product():
     assert product[0] <= bound[0] <= 1.07 * product[0]
 
 
+@pytest.mark.parametrize("sd", [1e-9, 1e-10, 1e-12])
+def test_pair_upper_bounds_hold_for_a_concentrated_mass_at_the_tangent(sd):
+    """r_j = r_i exactly, a tiny covariance, the mean 2.5 sd outside the disc: the pair
+    probability is P(|r_i| <= 1) itself, and its mass sits where the cover's outer edge
+    touches the disc. Found by a fuzzing review: the rounded cover cut a 3e-16 sliver off
+    the disc there, and the bound fell 3e-7 (sd = 1e-9) to 2e-2 (1e-12) below the truth;
+    the cover is now grown by 16 ulps."""
+    mean = np.array([[-(1.0 + 2.5 * sd), 0.0]])
+    cov = np.array([[[sd**2, 0.0], [0.0, sd**2]]])
+    bound = tl.pair_upper_bounds(mean, cov, mean, cov, cov, [1.0], [1.0])[0]
+    truth = p_disc(mean, cov, [1.0])[0]
+    assert truth <= bound <= 1.05 * truth
+
+
+def test_pair_upper_bounds_hold_for_a_certain_position_on_the_circle():
+    """cov_i = 0 with r_i on its circle (|m_i| = 1 in floats): P(both) = P(|r_j| <= 1)."""
+    m_i = np.array([[0.7904761313542533, 0.6124928454759396]])
+    m_j = np.array([[-2.4502804893865626, 0.4741224606665683]])
+    s_j = np.array(
+        [[[1.4559202238136397, -0.14497102439076218], [-0.14497102439076218, 0.0728318]]]
+    )
+    zero = np.zeros((1, 2, 2))
+    bound = tl.pair_upper_bounds(m_i, zero, m_j, s_j, zero, [1.0], [1.0])[0]
+    assert p_disc(m_j, s_j, [1.0])[0] <= bound
+
+
 def test_pair_upper_bounds_reject_wrong_shapes():
     z2, z22 = np.zeros((1, 2)), np.eye(2)[None]
     with pytest.raises(ValueError, match="shapes"):

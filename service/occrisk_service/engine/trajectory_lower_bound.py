@@ -78,6 +78,7 @@ _SECTORS = 12
 #: Absolute allowance per cell for the polygon integral's error.
 _CELL_ERROR = 1e-12
 _DISC_RTOL = 1e-9  # p_disc's tested relative accuracy
+_EPS = float(np.finfo(float).eps)
 _TAIL_72 = 1e-31  # > exp(-72): the regression remainder's chance of exceeding its slack
 _LIGHT = 0.05  # fraction of a pair's cell mass bounded by a strip, not a disc integral
 
@@ -179,9 +180,12 @@ def _conditioned(
     if n == 0:
         return out
     # Sector 0 faces the mean: the polygon touches the disc there, where the mass of a
-    # mean outside the disc is.
+    # mean outside the disc is. The cover is grown by 16 ulps of the lengths in play:
+    # the rounded vertices (and the polygon integral's offsets from the mean) would
+    # otherwise cut a sliver off the disc just where a concentrated mass sits.
     angle = np.arctan2(m0[:, 1], m0[:, 0])
-    cos, sin = rho0 * np.cos(angle), rho0 * np.sin(angle)
+    cover = rho0 * (1.0 + 16.0 * _EPS) + 16.0 * _EPS * np.hypot(*m0.T)
+    cos, sin = cover * np.cos(angle), cover * np.sin(angle)
     x, y = _UNIT_CELLS[..., 0], _UNIT_CELLS[..., 1]
     verts = np.stack(
         [
@@ -190,7 +194,7 @@ def _conditioned(
         ],
         axis=-1,
     )  # (N, Q, 4, 2)
-    reach = np.hypot(*m0.T) + rho0 * float(np.max(np.hypot(*_UNIT_CELLS.reshape(-1, 2).T)))
+    reach = np.hypot(*m0.T) + cover * float(np.max(np.hypot(*_UNIT_CELLS.reshape(-1, 2).T)))
     reg = regression(m0, s0, m1, s1, c, reach)
     good = np.flatnonzero(reg.usable)
     if good.size == 0:
@@ -338,8 +342,10 @@ def pairwise_lower_bound(
     if pool.size == 0:
         return LowerBound(0.0, pool)
     k, t = np.divmod(pool, states)
-    # Exact values are exact to p_disc's 1e-9 relative: shrink them by that.
-    low = (1.0 - _DISC_RTOL) * np.array([lower_terms[a][b] for a, b in zip(k, t, strict=True)])
+    # Exact values: p_disc's are exact to 1e-9 relative, polygon integrals to ~4e-13
+    # absolute; shrink them by both.
+    exact = np.array([lower_terms[a][b] for a, b in zip(k, t, strict=True)])
+    low = np.maximum((1.0 - _DISC_RTOL) * exact - _CELL_ERROR, 0.0)
     if not float(np.sum(low)) > floor:
         return LowerBound(0.0, np.zeros(0, dtype=np.intp))
     up = np.array([upper_terms[a][b] for a, b in zip(k, t, strict=True)])
