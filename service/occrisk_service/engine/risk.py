@@ -666,7 +666,7 @@ def _assess_all(
         pairs = _pair_terms(candidates, predictions, world, obstacle_analytic)
         grid_chains = _grid_chain_terms(candidates, predictions, world.grids, deadline)
         lowers = _pairwise_lowers(
-            candidates, predictions, world, obstacle_analytic, grid_analytic, deadline
+            candidates, predictions, world, obstacle_analytic, grid_analytic, pairs, deadline
         )
     sampled: list[_Sampled | None] = [None] * len(candidates)
     if monte_carlo is not None and "plain" in monte_carlo.estimators:
@@ -816,15 +816,22 @@ def _pairwise_lowers(
     world: World,
     obstacle_analytic: Sequence[Sequence[_ObstacleAnalytic]],
     grid_analytic: Sequence[Sequence[grid_mod.GridGaussianRisk]],
+    pairs: Sequence[Sequence[FloatArray]],
     deadline: Deadline | None,
 ) -> list[float | None]:
     """The pairwise lower bound on P(any collision) over the static Gaussian obstacles of
-    every candidate (:func:`trajectory_lower_bound.pairwise_lower_bound`)."""
+    every candidate (:func:`trajectory_lower_bound.pairwise_lower_bound`); None where it
+    cannot beat a grid's largest lower bound (Hunter's bound over the obstacles alone is
+    no higher: the pairwise bound is below it) or uses a single event."""
     out: list[float | None] = []
-    for c, p, analytic, grids in zip(
-        candidates, predictions, obstacle_analytic, grid_analytic, strict=True
+    for c, p, analytic, grids, pair in zip(
+        candidates, predictions, obstacle_analytic, grid_analytic, pairs, strict=True
     ):
         check_deadline(deadline)
+        floor = max((float(np.max(g.lower_bound)) for g in grids), default=0.0)
+        if hunter_upper_bound([a.value for _, _, a in analytic], pair) <= floor:
+            out.append(None)
+            continue
         found = pairwise_lower_bound(
             c.robot.shape,
             p.belief,
@@ -833,7 +840,7 @@ def _pairwise_lowers(
             [cov for _, cov, _ in analytic],
             [a.value if a.kind == "exact" else a.lower_bound for _, _, a in analytic],
             [a.value for _, _, a in analytic],
-            floor=max((float(np.max(g.lower_bound)) for g in grids), default=0.0),
+            floor=floor,
         )
         out.append(found.value if found.events.size > 1 else None)
     return out
