@@ -740,7 +740,7 @@ def render(result: RiskResult, threshold: float, *, scenario: str, service: str)
     lines += ["", "Trajectory collision probability (any state, any object)"]
     rows = [
         ["upper bound", fmt_p(t.upper_bound), "", _headline(t.upper_bound_method)],
-        ["lower bound", fmt_p(t.lower_bound), "", "largest single exact or lower-bound term"],
+        ["lower bound", fmt_p(t.lower_bound), "", _headline(t.lower_bound_method)],
     ]
     if t.monte_carlo is not None and t.monte_carlo_ci95 is not None:
         lo, hi = t.monte_carlo_ci95

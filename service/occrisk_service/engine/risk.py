@@ -86,8 +86,8 @@ GRID_METHOD = (
 )
 GRID_BOUND_METHOD = f"{grid_mod.GRID_UPPER_BOUND_METHOD}; {grid_mod.GRID_LOWER_BOUND_METHOD}"
 MAX_LOWER_BOUND_METHOD = (
-    "largest single exact per-step probability or per-step lower bound over states and "
-    "objects (a grid's by its true lower bound)"
+    "largest single term: the largest exact per-step probability or per-step lower bound "
+    "over states and objects (a grid's by its true lower bound)"
 )
 #: The estimators besides plain sampling, by name (each open loop, per candidate).
 _OTHER_ESTIMATORS: dict[str, Callable[..., EstimatorResult]] = {
