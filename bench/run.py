@@ -855,9 +855,13 @@ def disc_rows() -> tuple[list[Comparison], str]:
         for k in picks
     ]
     dblquad = statistics.median(per_case)
-    exact = [dblquad_disc(base_mean[k], base_cov[k], base_radius[k]) for k in picks]
-    ours_p = p_disc(base_mean[picks], base_cov[picks], base_radius[picks])
-    worst = max(abs(a - b) / max(b, 1e-300) for a, b in zip(ours_p, exact, strict=True))
+    # Agreement on 5 rows above 1e-6: below, dblquad's absolute tolerance (1e-14) rules
+    # (the engine's accuracy tests check the tails against mpmath).
+    ours_all = p_disc(base_mean, base_cov, base_radius)
+    above = np.flatnonzero(ours_all > 1e-6)
+    checked = above[np.linspace(0, above.size - 1, 5).astype(int)]
+    exact = [dblquad_disc(base_mean[k], base_cov[k], base_radius[k]) for k in checked]
+    worst = max(abs(ours_all[k] - e) / e for k, e in zip(checked, exact, strict=True))
     for label, request in cases.items():
         mean, cov, radius = relative_rows(request)
         n = mean.shape[0]
@@ -872,7 +876,10 @@ def disc_rows() -> tuple[list[Comparison], str]:
                 met=seconds / n <= 10e-6,
             )
         )
-    return rows, f"p_disc vs dblquad on those cases: worst relative difference {worst:.1e}"
+    return rows, (
+        f"p_disc vs dblquad on 5 S1 rows with P > 1e-6 (below, dblquad's absolute tolerance "
+        f"1e-14 rules): worst relative difference {worst:.1e}"
+    )
 
 
 def engine_rows() -> tuple[list[Comparison], list[str]]:
