@@ -109,7 +109,11 @@ def _world_box(world: risk.World, steps: int, dt: float) -> tuple[np.ndarray, np
 
 
 def _position_sd(cov: np.ndarray) -> float:
-    return float(np.sqrt(max(0.0, float(np.linalg.eigvalsh(cov[:2, :2])[-1]))))
+    """Largest standard deviation of the position block: sqrt of the 2 x 2 block's larger
+    eigenvalue (a + d) / 2 + hypot((a - d) / 2, b), in closed form (called per candidate
+    and object: an ``eigvalsh`` call took most of the warnings' time in a batch)."""
+    a, b, d = float(cov[0, 0]), 0.5 * float(cov[0, 1] + cov[1, 0]), float(cov[1, 1])
+    return math.sqrt(max(0.0, 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)))
 
 
 def variance_warnings(
