@@ -76,7 +76,7 @@ def main() -> None:
     client = LocalRiskClient(settings=Settings(max_work_seconds=120, deadline_s=300))
     print(
         "| scene | union | Hunter | Monte Carlo (95% CI) | union / MC | Hunter / MC "
-        "| largest state | pairwise lower | lower / MC | analytic time, union | with Hunter |"
+        "| largest state | lower, with Hunter | lower / MC | analytic time, union | with Hunter |"
     )
     print("|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|")
     for name, make in SCENES.items():
@@ -96,12 +96,12 @@ def main() -> None:
             {bound: (lambda b=b: client.risk(b)) for bound, b in bodies.items()}, ROUNDS
         )
         union, hunter = found["union"].upper_bound, found["hunter"].upper_bound
-        single, pairwise = (found[b].lower_bound or 0.0 for b in ("union", "hunter"))
+        single, paired = (found[b].lower_bound or 0.0 for b in ("union", "hunter"))
         lo, hi = mc.monte_carlo_ci95
         print(
             f"| {name} | {union:.3g} | {hunter:.3g} | {mc.monte_carlo:.3g} ({lo:.3g}-{hi:.3g}) "
             f"| {union / mc.monte_carlo:.2f} | {hunter / mc.monte_carlo:.2f} "
-            f"| {single:.3g} | {pairwise:.3g} | {pairwise / mc.monte_carlo:.2f} "
+            f"| {single:.3g} | {paired:.3g} | {paired / mc.monte_carlo:.2f} "
             f"| {seconds['union'] * 1e3:.0f} ms | {seconds['hunter'] * 1e3:.0f} ms |"
         )
 

@@ -8,7 +8,9 @@ import pytest
 from occrisk_service.engine.cost import (
     CELL_EDGE_WEIGHT,
     DISC_UNITS,
+    LOWER_PAIR_UNITS,
     PAIR_OVERHEAD,
+    PAIR_UNITS,
     SECONDS_PER_UNIT,
     WorkEstimate,
     work_estimate,
@@ -69,6 +71,29 @@ def test_units_follow_the_documented_counts():
     }
     assert per_pose[ROBOT] == 1.0
     assert per_pose[rect] == 1.0 + 4 * CELL_EDGE_WEIGHT
+
+
+@pytest.mark.parametrize(("obstacles", "moving", "pool"), [(1, 0, 12), (3, 0, 12), (1, 1, 0)])
+def test_pair_bounds_count_hunter_pairs_and_the_lower_bound_pool(obstacles, moving, pool):
+    """With the pairwise bounds: PAIR_UNITS per consecutive pair and static obstacle, and
+    LOWER_PAIR_UNITS per pair of the lower bound's pool (min(12, states x static
+    obstacles) events; a moving obstacle takes part in neither)."""
+    steps, shapes = 20, (CIRCLE,) * obstacles
+    plain, paired = (
+        work_estimate(
+            ROBOT,
+            steps=steps,
+            state_dim=3,
+            samples=0,
+            obstacles=shapes,
+            grids=(),
+            moving_obstacles=moving,
+            pair_bounds=flag,
+        ).terms["analytic_evaluations"]
+        for flag in (False, True)
+    )
+    hunter = steps * PAIR_UNITS * (obstacles - moving)
+    assert paired - plain == hunter + LOWER_PAIR_UNITS * (pool * (pool - 1) // 2)
 
 
 def test_fine_grids_dominate_and_tiny_cells_are_infinite_work():

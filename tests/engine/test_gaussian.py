@@ -16,6 +16,7 @@ from occrisk_service.engine.gaussian import (
     as_covariance,
     as_covariances,
     covariance_factor,
+    regression,
     sample_normal,
 )
 from occrisk_service.engine.grid import OccupancyGrid, p_collision_gaussian
@@ -179,3 +180,40 @@ def test_accepted_matrices_are_psd_and_stay_accepted(exp10, ratio, deg):
     assert fixed[0, 0] >= 0.0 and fixed[1, 1] >= 0.0
     assert fixed[0, 1] == fixed[1, 0]
     assert np.abs(fixed - cov).max() <= 2e-9 * largest
+
+
+def test_regression_recovers_the_linear_map_and_residual_of_a_known_joint():
+    """r1 = A r0 + w built from A, S0 and S_w: the regression gives them back (S_w less
+    its rounding deflation delta, ~1e-10 here), and a slack dominated by the deflated
+    remainder's 12 sqrt(2 delta) (measured at most 3.6e-4 for lengths of order 1)."""
+    rng = np.random.default_rng(4)
+    n = 50
+    a = rng.normal(size=(n, 2, 2))
+    f0, fw = rng.normal(size=(n, 2, 2)), 0.3 * rng.normal(size=(n, 2, 2))
+    s0 = f0 @ f0.transpose(0, 2, 1) + 0.1 * np.eye(2)
+    sw = fw @ fw.transpose(0, 2, 1) + 0.01 * np.eye(2)
+    m0, wbar = rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+    m1 = np.einsum("nij,nj->ni", a, m0) + wbar
+    s1 = a @ s0 @ a.transpose(0, 2, 1) + sw
+    cross = a @ s0  # Cov(r1, r0)
+    reg = regression(m0, s0, m1, s1, cross, np.ones(n))
+    assert reg.usable.all()
+    np.testing.assert_allclose(reg.amat, a, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(reg.wbar, wbar, rtol=1e-10, atol=1e-11)
+    np.testing.assert_allclose(reg.cov, sw, rtol=1e-8, atol=1e-10)
+    assert np.all(reg.cov[:, 0, 0] <= sw[:, 0, 0] + 1e-12)  # deflated, not inflated
+    assert np.all((reg.slack > 0.0) & (reg.slack < 1e-3))
+
+
+def test_regression_of_a_constant_and_of_a_singular_first_vector():
+    """S0 = 0 (r0 known): A = 0 and the residual is r1 itself; S0 of rank one: not
+    usable (no regression is attempted)."""
+    one = np.ones(1)
+    s1 = np.array([[[0.2, 0.05], [0.05, 0.1]]])
+    reg = regression(np.zeros((1, 2)), np.zeros((1, 2, 2)), np.ones((1, 2)), s1, 0 * s1, one)
+    assert reg.usable.all() and np.all(reg.amat == 0.0)
+    np.testing.assert_array_equal(reg.wbar, np.ones((1, 2)))
+    rank_one = np.array([[[1.0, 1.0], [1.0, 1.0]]])
+    assert not regression(np.zeros((1, 2)), rank_one, np.ones((1, 2)), s1, 0 * s1, one).usable[0]
+    with pytest.raises(ValueError, match="cross must have shape"):
+        regression(np.zeros((1, 2)), s1, np.ones((1, 2)), s1, np.zeros((2, 2, 2)), one)

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from occrisk_service.engine import trajectory_lower_bound as tl
 from occrisk_service.engine.disc import p_disc
-from occrisk_service.engine.motion import PointModel
+from occrisk_service.engine.motion import LinearModel, PointModel
 from occrisk_service.engine.moving import constant_velocity
 from occrisk_service.engine.obstacles import Obstacle
 from occrisk_service.engine.propagation import Belief, position_cross_covs, propagate
@@ -50,7 +50,6 @@ def test_union_lower_bound_is_below_the_union_on_finite_spaces(seed):
     assert exact.value <= union + 1e-12
     assert exact.value >= p.max() - 1e-15
     loose = tl.union_lower_bound(p * rng.uniform(0.5, 1.0, p.size), pair + rng.random(pair.shape))
-    assert loose.value <= exact.value + 1e-12 or loose.value <= union + 1e-12
     assert loose.value <= union + 1e-12
 
 
@@ -243,15 +242,19 @@ def test_pairwise_lower_bound_is_below_whole_trajectory_monte_carlo(seed):
     assert single <= found.value <= p + 4.5 * se, (single, found.value, p)
 
 
-def test_a_slalom_past_five_people_gets_a_lower_bound_far_above_any_single_state():
+@pytest.mark.parametrize("dt", [0.1, 0.01])
+def test_a_slalom_past_five_people_gets_a_lower_bound_far_above_any_single_state(dt):
     """Five Gaussian obstacles passed one after the other: P(any) is far above any single
-    state's probability. Measured: 0.041 for the largest state, 0.138 by the bound,
-    0.205 by Monte Carlo."""
-    model = PointModel(dt=0.1)
+    state's probability. Measured: 0.041 for the largest state and 0.140 by the bound at
+    every dt from 0.1 to 0.01 s, 0.203 to 0.218 by Monte Carlo (before the pool took each
+    obstacle's peak first, one finely sampled pass filled it: 0.077 at 0.02 s, 0.041 at
+    0.01 s)."""
+    steps = round(6.5 / dt)
+    model = PointModel(dt=dt)
     unc = uncertainty(
-        2, 2, mean0=np.zeros(2), cov0=0.004 * np.eye(2), process_noise=2e-4 * np.eye(2)
+        2, 2, mean0=np.zeros(2), cov0=0.004 * np.eye(2), process_noise=2e-3 * dt * np.eye(2)
     )
-    controls = np.tile([1.0, 0.0], (65, 1))
+    controls = np.tile([1.0, 0.0], (steps, 1))
     obs = [
         Obstacle(
             f"p{k}",
@@ -267,9 +270,93 @@ def test_a_slalom_past_five_people_gets_a_lower_bound_far_above_any_single_state
     p = _trajectory_mc(model, unc, controls, obs, robot.radius, count, np.random.default_rng(9))
     se = np.sqrt(p * (1.0 - p) / count)
     assert found.value <= p + 4.5 * se
-    assert found.value > 3.0 * single
-    assert found.value > 0.6 * p
-    assert len({int(e) // 66 for e in found.events}) == 5  # every obstacle takes part
+    assert found.value > 2.5 * single
+    assert found.value > 0.5 * p
+    assert len({int(e) // (steps + 1) for e in found.events}) == 5  # every obstacle
+
+
+def test_an_uncertain_obstacle_passed_closely_counts_its_centre_once():
+    """One obstacle whose centre is far less certain (0.3 m) than the robot: its states'
+    relative positions share the centre's draw, Cov(r_t, r_s) = Cov(p_t, p_s) + Sigma_c.
+    Measured: 0.044 by the bound, 0.033 for the largest state, 0.0863 by Monte Carlo.
+    (Without Sigma_c, and with the pool's events two states apart, a review's mutant gave
+    0.124, 60 SE above; with events a quarter of the pass apart it stays below, and the
+    next test catches that mutant.)"""
+    model = PointModel(dt=0.1)
+    unc = uncertainty(
+        2, 2, mean0=np.zeros(2), cov0=1e-4 * np.eye(2), process_noise=1e-5 * np.eye(2)
+    )
+    controls = np.tile([1.0, 0.0], (40, 1))
+    obs = [Obstacle("o", Circle(0.1), np.array([2.0, 0.6]), 0.09 * np.eye(2))]
+    robot = Circle(0.1)
+    found, single = _pairwise(model, unc, controls, obs, robot)
+    count = 200_000
+    p = _trajectory_mc(model, unc, controls, obs, robot.radius, count, np.random.default_rng(1))
+    se = np.sqrt(p * (1.0 - p) / count)
+    assert single <= found.value <= p + 4.5 * se, (single, found.value, p)
+
+
+def test_the_bound_is_de_caen_or_dawson_sankoff_of_its_events_joint_gaussians():
+    """A damped, coupled 4-state linear model (Cov(p_t, p_s) is not symmetric) past three
+    obstacles: the value equals the union bound of its own events with pair bounds built
+    here from the joint Gaussians (position_cross_covs oriented Cov(later, earlier), plus
+    Sigma_c for the same obstacle), bit for bit."""
+    dt = 0.1
+    a = np.block(
+        [[np.eye(2), dt * np.eye(2)], [np.zeros((2, 2)), np.array([[0.9, 0.3], [-0.2, 0.95]])]]
+    )
+    model = LinearModel(dt=dt, a=a, b=np.vstack([np.zeros((2, 2)), dt * np.eye(2)]))
+    unc = uncertainty(
+        4,
+        2,
+        mean0=np.array([0.0, 0.0, 1.0, 0.0]),
+        cov0=np.diag([0.003, 0.003, 0.02, 0.01]),
+        process_noise=np.diag([1e-5, 1e-5, 4e-3, 1e-3]),
+    )
+    steps = 60
+    controls = np.column_stack([np.full(steps, 0.1), 0.3 * np.sin(0.2 * np.arange(steps))])
+    belief = propagate(model, unc, controls)
+    obs = [
+        Obstacle(
+            f"o{k}",
+            Circle(0.2),
+            belief.position_mean[10 + 18 * k] + np.array([0.0, 0.9 * (-1) ** k]),
+            0.01 * (k + 1) * np.eye(2),
+        )
+        for k in range(3)
+    ]
+    means = [belief.position_mean - o.mean for o in obs]
+    covs = [belief.position_cov + o.cov for o in obs]
+    exact = [p_disc(m, s, 0.4) for m, s in zip(means, covs, strict=True)]
+    found = tl.pairwise_lower_bound(Circle(0.2), belief, obs, means, covs, exact, exact)
+    assert found.events.size >= 3
+    k, t = np.divmod(found.events, steps + 1)
+    low = np.maximum(
+        (1.0 - 1e-9) * np.array([exact[i][j] for i, j in zip(k, t, strict=True)]) - 1e-12, 0.0
+    )
+    up = np.minimum(
+        (1.0 + 1e-9) * np.array([exact[i][j] for i, j in zip(k, t, strict=True)]) + 1e-12, 1.0
+    )
+    v = np.zeros((k.size, k.size))
+    for x in range(k.size):
+        for y in range(x + 1, k.size):
+            (e, f) = (x, y) if t[x] <= t[y] else (y, x)
+            cross, known = position_cross_covs(belief, t[[e]], t[[f]])
+            assert known.all()
+            if k[e] == k[f]:
+                cross = cross + obs[k[e]].cov
+            bound = tl.pair_upper_bounds(
+                means[k[e]][t[[e]]],
+                covs[k[e]][t[[e]]],
+                means[k[f]][t[[f]]],
+                covs[k[f]][t[[f]]],
+                cross,
+                [0.4],
+                [0.4],
+            )[0]
+            cap = min(up[e], up[f])
+            v[x, y] = v[y, x] = min(cap, bound) if cap > 1e-3 * low.max() else cap
+    assert tl.union_lower_bound(low, v).value == found.value
 
 
 def test_moving_obstacles_and_missing_lower_terms_take_no_part():

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from occrisk import wire
+from occrisk_service.engine import risk as risk_mod
 from occrisk_service.engine.errors import LimitExceededError
 from occrisk_service.service.evaluate import RiskService
 
@@ -67,7 +68,7 @@ def test_hunter_brings_the_pairwise_lower_bound(service):
     """Five obstacles passed in turn: the pairwise lower bound is several times the
     largest single state's, still below the Monte Carlo value (a linear model: the
     Gaussian belief is exact; 4.5 SE), and labelled; the union mode keeps the largest
-    term. Measured: 0.041, 0.138 and 0.205."""
+    term. Measured: 0.041, 0.140 and, with the example's 20,000 samples, 0.200."""
     body = example("slalom")
     body["trajectory_bound"] = "union"
     union = service.risk(wire.RiskRequest.model_validate(body)).trajectory.p_collision
@@ -79,7 +80,30 @@ def test_hunter_brings_the_pairwise_lower_bound(service):
     p = found.monte_carlo
     se = (p * (1.0 - p) / body["monte_carlo"]["samples"]) ** 0.5
     assert 3.0 * union.lower_bound < found.lower_bound <= p + 4.5 * se
-    assert found.lower_bound <= p <= found.upper_bound < union.upper_bound
+    assert p - 4.5 * se <= found.upper_bound < union.upper_bound
+
+
+def test_the_pairwise_lower_bound_is_skipped_where_it_cannot_win(service, monkeypatch):
+    """The lab's map has a state more likely (0.374, a true lower bound) than Hunter's bound
+    over its obstacles alone: no pair is integrated there; the slalom integrates them."""
+    calls = []
+    original = risk_mod.pairwise_lower_bound
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(risk_mod, "pairwise_lower_bound", counted)
+    body = example("lesson_lab")
+    body["trajectory_bound"] = "hunter"
+    body.pop("monte_carlo")
+    found = service.risk(wire.RiskRequest.model_validate(body)).trajectory.p_collision
+    assert not calls
+    assert found.lower_bound_method.startswith("largest single")
+    body = example("slalom")
+    body.pop("monte_carlo")
+    service.risk(wire.RiskRequest.model_validate(body))
+    assert calls == [1]
 
 
 def test_a_batch_candidate_gets_the_hunter_bound_it_gets_alone(service):

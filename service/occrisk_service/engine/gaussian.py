@@ -281,13 +281,9 @@ class Regression:
         so ``|e| <= 12 sqrt(2 delta)`` but with probability ``exp(-72)``.
     eigenvalues, eigenvectors : arrays (N, 2), (N, 2, 2)
         Of ``S_hat`` (``cov = V diag(w) V^T``).
-    delta : array (N,)
-        The deflation (m^2): more than the rounding of ``S_w``.
     slack : array (N,)
         Bound on how far rounding of ``A`` and ``wbar`` (plus ``|e|``) moves
         ``A r + wbar`` for ``|r - m0| <= reach`` (m).
-    norm : array (N,)
-        Spectral norm of ``A``.
     usable : array (N,) of bool
         False where ``cond(S0) > 1e12`` (no regression is attempted: ``A = 0``).
     """
@@ -297,9 +293,7 @@ class Regression:
     cov: FloatArray
     eigenvalues: FloatArray
     eigenvectors: FloatArray
-    delta: FloatArray
     slack: FloatArray
-    norm: FloatArray
     usable: NDArray[np.bool_]
 
 
@@ -334,7 +328,28 @@ def regression(
     s0, s1, cross : arrays (N, 2, 2)
     reach : array (N,)
         Largest ``|r - m0|`` the caller evaluates ``A r + wbar`` at (m).
+
+    Returns
+    -------
+    Regression
+        The terms and their allowances, rows (N,).
+
+    Raises
+    ------
+    ValueError
+        If the shapes are not (N, 2), (N, 2, 2) and (N,).
     """
+    n = m0.shape[0]
+    for name, a, shape in (
+        ("m0", m0, (n, 2)),
+        ("s0", s0, (n, 2, 2)),
+        ("m1", m1, (n, 2)),
+        ("s1", s1, (n, 2, 2)),
+        ("cross", cross, (n, 2, 2)),
+        ("reach", reach, (n,)),
+    ):
+        if np.shape(a) != shape:
+            raise ValueError(f"{name} must have shape {shape}, got {np.shape(a)}")
     s0 = 0.5 * (s0 + s0.transpose(0, 2, 1))
     s1 = 0.5 * (s1 + s1.transpose(0, 2, 1))
     a, b, d = s0[:, 0, 0], s0[:, 0, 1], s0[:, 1, 1]
@@ -363,4 +378,4 @@ def regression(
         cond * norm * reach + reach + np.hypot(*m1.T) + norm * np.hypot(*m0.T)
     ) + 12.0 * np.sqrt(2.0 * delta)
     cov = (w_vec * w_val[:, None, :]) @ w_vec.transpose(0, 2, 1)
-    return Regression(amat, wbar, cov, w_val, w_vec, delta, slack, norm, well)
+    return Regression(amat, wbar, cov, w_val, w_vec, slack, well)

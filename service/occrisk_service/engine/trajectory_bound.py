@@ -66,12 +66,10 @@ and so does a block of uncertain cells met by several of its cells at once (pi_B
 the sum of its cells' p): on the lesson lab the grid's bound is 0.403 against 0.39 by
 Monte Carlo (its summed per-state upper bounds: 1.27).
 
-Floating error: K is shrunk towards its centroid by a relative 1e-9; the half-planes
-are tightened by 64 eps_mach (cond(S_t) |A| rho + |m_{t+1}| + |A| |m_t| + rho) (rho the
-reach of K from m_t) for the rounding of A and wbar; S_w is deflated by delta =
-64 eps_mach (1 + cond(S_t) (1 + |A|)^2) max(tr S_{t+1}, |A|^2 tr S_t) (more than its
-rounding), the remainder, a Gaussian of covariance <= 2 delta I, is covered by a further
-12 sqrt(2 delta) (it is larger with probability exp(-72)); and
+Floating error: K is shrunk towards its centroid by a relative 1e-9; the regression's
+rounding (:func:`gaussian.regression`: S_w deflated by more than its rounding, the
+half-planes tightened by the slack that covers the rounding of A r + wbar over K and the
+deflated remainder, beyond which it goes with probability exp(-72)) is absorbed; and
 :data:`PAIR_LOWER_BOUND_ERROR` (1e-12) is subtracted from each L.
 Pairs with cond(S_t) > 1e12 (:data:`gaussian.REGRESSION_COND_MAX`: a rank-deficient
 relative covariance) get L = 0, as do moving obstacles, beliefs without a lag covariance,

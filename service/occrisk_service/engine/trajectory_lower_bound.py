@@ -28,13 +28,18 @@ Q, r_j in disc(rho_j) needs w within rho_j + max_{v in Q} |A (v - c_Q)| of -A c_
     P(A_i and A_j) <= sum_Q P(r_i in Q) P(|w + A c_Q| <= rho_j + max_v |A (v - c_Q)|),
 
 both factors exact (polygon and disc integrals), plus the regression's rounding slack
-and 1e-12 per cell for the integrals' absolute error. Both orders (i on j, j on i) are
-tried and the smaller kept, and V_ij is at most min(U_i, U_j).
+and 1e-12 per cell for the integrals' absolute error; the cells of least mass, together
+at most 5% of a pair's, take the strip |n . u| <= radius about the second disc (a
+superset) in place of its disc integral. Both orders (i on j, j on i) are tried and the
+smaller kept, and V_ij is at most min(U_i, U_j), which is also all a pair gets where
+min(U_i, U_j) is below 1e-3 of the largest L, or where Cov(p_t, p_s) is not known (a
+closed-loop robot's belief carries only consecutive lag covariances).
 
-Choice of S: among events with L_i > 0, the :data:`POOL` largest, an obstacle's states at
-least :data:`SPACING` steps apart; then, from the largest, the event that raises the
-better of the two bounds most is added, until none does. The bound is the largest of
-that and the largest single L_i (the bound of S = {i}).
+Choice of S: a pool of up to :data:`POOL` events with L_i > 0, round by round: each
+obstacle's largest first, then each one's next (an obstacle's states at least
+:data:`SPACING` steps, or a quarter of its support, apart); then, from the largest, the
+event that raises the better of the two bounds most is added, until none does. The
+bound is the largest of that and the largest single L_i (the bound of S = {i}).
 """
 
 from __future__ import annotations
@@ -72,6 +77,8 @@ POOL = 12
 #: An obstacle's events in the pool are at least this many states apart (neighbours
 #: overlap the most and add the least).
 SPACING = 2
+#: ... or its support (states within 1e-3 of its largest term) over this.
+_PER_SUPPORT = 4
 #: Ring radii (fractions of rho) and sectors of the cells covering the first disc.
 _RINGS = (0.0, 0.6, 0.85, 1.0)
 _SECTORS = 12
@@ -88,10 +95,13 @@ PAIRWISE_LOWER_METHOD = (
     "events), with the per-state exact probabilities or lower bounds and upper bounds on "
     "P(collision at both states of a pair) (the joint Gaussian of the two relative "
     "positions, the second regressed on the first, the first's disc covered by cells, "
-    "each cell's exact mass times the second's exact disc mass for the worst point of the "
-    "cell), S chosen greedily; at least the largest single exact per-step probability or "
-    "per-step lower bound (a grid's by its true lower bound); a bound for the Gaussian "
-    "belief (exact for linear models, linearized otherwise)"
+    "each cell's exact mass times the second's disc mass, exact or, for the lightest 5% "
+    "of the cells' mass, bounded by a strip, for the worst point of the cell; the smaller "
+    "of the two per-state terms where that is below 1e-3 of the largest or the two "
+    "states' cross-covariance is not known), S chosen greedily from up to 12 events; at "
+    "least the largest single exact per-step probability or per-step lower bound (a "
+    "grid's by its true lower bound); a bound for the Gaussian belief (exact for linear "
+    "models, linearized otherwise)"
 )
 
 
@@ -275,7 +285,7 @@ def union_lower_bound(lower: FloatArray, pair_upper: FloatArray) -> LowerBound:
         raise ValueError(f"pair_upper must have shape ({e}, {e}), got {v.shape}")
     if e == 0:
         return LowerBound(0.0, np.zeros(0, dtype=np.intp))
-    v = np.maximum(v, v.T)  # either entry bounds the same probability: keep it symmetric
+    v = np.minimum(v, v.T)  # either entry bounds the same probability: the smaller
     np.fill_diagonal(v, 0.0)
     chosen = [int(np.argmax(low))]
     best = float(low[chosen[0]])
@@ -343,12 +353,13 @@ def pairwise_lower_bound(
         return LowerBound(0.0, pool)
     k, t = np.divmod(pool, states)
     # Exact values: p_disc's are exact to 1e-9 relative, polygon integrals to ~4e-13
-    # absolute; shrink them by both.
-    exact = np.array([lower_terms[a][b] for a, b in zip(k, t, strict=True)])
-    low = np.maximum((1.0 - _DISC_RTOL) * exact - _CELL_ERROR, 0.0)
+    # absolute; the lower terms are shrunk by both, the upper ones grown.
+    given = np.array([lower_terms[a][b] for a, b in zip(k, t, strict=True)])
+    low = np.maximum((1.0 - _DISC_RTOL) * given - _CELL_ERROR, 0.0)
     if not float(np.sum(low)) > floor:
         return LowerBound(0.0, np.zeros(0, dtype=np.intp))
     up = np.array([upper_terms[a][b] for a, b in zip(k, t, strict=True)])
+    up = np.minimum((1.0 + _DISC_RTOL) * up + _CELL_ERROR, 1.0)
     ii, jj = np.triu_indices(pool.size, 1)
     cap = np.minimum(up[ii], up[jj])
     v = np.zeros((pool.size, pool.size))
@@ -386,24 +397,33 @@ def pairwise_lower_bound(
 def _pool(
     obstacles: Sequence[Obstacle], lower_terms: Sequence[FloatArray | None], states: int
 ) -> IntArray:
-    """Up to POOL events k * states + t with the largest lower terms, SPACING apart."""
-    keys, values = [], []
+    """Up to POOL events k * states + t, round by round: each obstacle's largest lower
+    term first (the round in decreasing order), then each one's next largest, an
+    obstacle's events at least max(SPACING, its support / _PER_SUPPORT) states apart (its
+    support: the states within 1e-3 of its largest term). A pass's neighbouring states
+    are nearly one event; without the rounds a finely sampled pass filled the pool."""
+    ranked: list[list[tuple[float, int]]] = []
     for k, (o, low) in enumerate(zip(obstacles, lower_terms, strict=True)):
         if o.motion is not None or low is None:
             continue
-        pos = np.flatnonzero(np.asarray(low) > 0.0)
-        keys.append(k * states + pos)
-        values.append(np.asarray(low)[pos])
-    if not keys:
-        return np.zeros(0, dtype=np.intp)
-    key, value = np.concatenate(keys), np.concatenate(values)
-    taken: list[int] = []
-    for x in key[np.argsort(-value, kind="stable")]:
-        kx, tx = divmod(int(x), states)
-        if all(
-            divmod(y, states)[0] != kx or abs(divmod(y, states)[1] - tx) >= SPACING for y in taken
-        ):
-            taken.append(int(x))
-            if len(taken) == POOL:
+        values = np.asarray(low, dtype=float)
+        if not np.any(values > 0.0):
+            continue
+        support = int(np.count_nonzero(values >= 1e-3 * values.max()))
+        spacing = max(SPACING, math.ceil(support / _PER_SUPPORT))
+        kept: list[int] = []
+        for t in np.argsort(-values, kind="stable"):
+            if values[t] <= 0.0 or len(kept) == POOL:
                 break
+            if all(abs(int(t) - u) >= spacing for u in kept):
+                kept.append(int(t))
+        ranked.append([(float(values[t]), k * states + t) for t in kept])
+    taken: list[int] = []
+    for depth in range(POOL):
+        round_ = sorted((r[depth] for r in ranked if depth < len(r)), key=lambda e: -e[0])
+        if not round_:
+            break
+        taken += [key for _, key in round_[: POOL - len(taken)]]
+        if len(taken) == POOL:
+            break
     return np.array(taken, dtype=np.intp)
