@@ -17,14 +17,20 @@ from occrisk_service.engine import trajectory_bound as tb
 from occrisk_service.engine.disc import p_disc
 from occrisk_service.engine.errors import InvalidInputError
 from occrisk_service.engine.grid import OccupancyGrid, gaussian_bounds, p_collision_given_path
-from occrisk_service.engine.motion import LinearModel, PointModel, Unicycle
+from occrisk_service.engine.motion import PointModel
 from occrisk_service.engine.moving import constant_velocity
 from occrisk_service.engine.obstacles import Obstacle
-from occrisk_service.engine.propagation import Belief, Uncertainty, propagate
+from occrisk_service.engine.propagation import Belief, propagate
 from occrisk_service.engine.region import minkowski_sum
 from occrisk_service.engine.shapes import Circle, Polygon, polygon, rectangle
 
 from ..conftest import assert_within_se, uncertainty
+from .trajectories import (
+    point_scenario,
+    point_trajectory_mc,
+    simulated_linear_model,
+    uncertain_unicycle,
+)
 
 # --------------------------------------------------------------------------- helpers
 
@@ -268,42 +274,6 @@ def test_hunter_upper_bound_arithmetic():
         tb.hunter_upper_bound(u, [np.array([0.1])])
 
 
-def _point_scenario(rng, obstacles, steps=15):
-    model = PointModel(dt=0.2)
-    unc = uncertainty(
-        2,
-        2,
-        mean0=np.array([-1.5, rng.uniform(-0.4, 0.4)]),
-        cov0=np.diag(rng.uniform(0.002, 0.03, 2)),
-        process_noise=np.diag(rng.uniform(1e-4, 3e-3, 2)),
-    )
-    controls = np.column_stack([np.full(steps, 1.0), rng.normal(0.0, 0.3, steps)])
-    obs = [
-        Obstacle(
-            f"o{k}",
-            Circle(rng.uniform(0.15, 0.35)),
-            np.array([rng.uniform(-1.0, 1.5), rng.uniform(-0.5, 0.5)]),
-            np.diag(rng.uniform(0.001, 0.03, 2)),
-        )
-        for k in range(obstacles)
-    ]
-    return model, unc, controls, obs
-
-
-def _trajectory_mc(model, unc, controls, obs, robot_radius, count, rng):
-    """Whole trajectories of x' = x + dt u + w with each centre drawn once."""
-    x = rng.multivariate_normal(unc.mean0, unc.cov0, size=count)
-    centres = [rng.multivariate_normal(o.mean, o.cov, size=count) for o in obs]
-    hit = np.zeros(count, dtype=bool)
-    for t in range(controls.shape[0] + 1):
-        for o, c in zip(obs, centres, strict=True):
-            hit |= np.hypot(*(x - c).T) <= robot_radius + o.shape.radius
-        if t < controls.shape[0]:
-            noise = rng.multivariate_normal(np.zeros(2), unc.process_noise, size=count)
-            x = x + model.dt * controls[t] + noise
-    return hit.mean()
-
-
 def _hunter(model, unc, controls, obs, robot):
     belief = propagate(model, unc, controls)
     case = tb.pair_case(robot, belief, obs, robot_turns=False)
@@ -320,11 +290,11 @@ def test_hunter_bound_is_above_whole_trajectory_monte_carlo(seed):
     """Linear model (the Gaussian belief is exact): Hunter's bound >= the probability of
     any collision from simulated whole trajectories (4.5 SE), and <= the union bound."""
     rng = np.random.default_rng(100 + seed)
-    model, unc, controls, obs = _point_scenario(rng, 1 + seed % 3)
+    model, unc, controls, obs = point_scenario(rng, 1 + seed % 3)
     robot = Circle(0.2)
     bound, union = _hunter(model, unc, controls, obs, robot)
     count = 100_000
-    p = _trajectory_mc(model, unc, controls, obs, robot.radius, count, rng)
+    p = point_trajectory_mc(model, unc, controls, obs, robot.radius, count, rng)
     se = np.sqrt(max(p, 1.0 / count) * (1.0 - p) / count)
     assert bound >= p - 4.5 * se, (bound, p)
     assert bound <= union
@@ -342,44 +312,15 @@ def test_straight_pass_by_a_static_gaussian_obstacle_is_within_one_and_a_half():
     robot = Circle(0.2)
     bound, union = _hunter(model, unc, controls, obs, robot)
     count = 100_000
-    p = _trajectory_mc(model, unc, controls, obs, robot.radius, count, np.random.default_rng(5))
+    p = point_trajectory_mc(
+        model, unc, controls, obs, robot.radius, count, np.random.default_rng(5)
+    )
     se = np.sqrt(p * (1.0 - p) / count)
     assert p - 4.5 * se <= bound <= 1.5 * (p - 4.5 * se), (bound, p, union)
     assert union > 4.0 * p  # measured: bound 0.183, union 0.718, Monte Carlo 0.144
 
 
 # --------------------------------------------------------------------------- lag covariance
-
-
-def simulated_linear_model(steps: int, seed: int, count: int) -> tuple[Belief, np.ndarray]:
-    """A 4-state linear model (position, damped velocity) with process and control noise:
-    its belief and the deviations from their mean of ``count`` simulated trajectories,
-    (count, T+1, 4)."""
-    dt = 0.2
-    a = np.block([[np.eye(2), dt * np.eye(2)], [np.zeros((2, 2)), 0.9 * np.eye(2)]])
-    b = np.vstack([0.5 * dt**2 * np.eye(2), dt * np.eye(2)])
-    model = LinearModel(dt=dt, a=a, b=b)
-    q = np.diag([1e-3, 2e-3, 4e-3, 3e-3])
-    mc = np.array([[0.02, 0.005], [0.005, 0.01]])
-    unc = uncertainty(
-        4,
-        2,
-        mean0=np.array([0.0, 1.0, 0.5, 0.0]),
-        cov0=np.diag([0.05, 0.02, 0.01, 0.01]) + 0.004,
-        process_noise=q,
-        control_noise=mc,
-    )
-    controls = np.column_stack([np.sin(0.3 * np.arange(steps)), np.ones(steps)])
-    belief = propagate(model, unc, controls)
-    rng = np.random.default_rng(seed)
-    x = rng.multivariate_normal(unc.mean0, unc.cov0, size=count)
-    xs = [x]
-    for t in range(steps):
-        u = controls[t] + rng.multivariate_normal(np.zeros(2), mc, size=count)
-        x = x @ a.T + u @ b.T + rng.multivariate_normal(np.zeros(4), q, size=count)
-        xs.append(x)
-    d = np.stack(xs, axis=1)
-    return belief, d - d.mean(axis=0)
 
 
 def test_lag_covariance_of_a_linear_model_matches_simulation():
@@ -395,21 +336,6 @@ def test_lag_covariance_of_a_linear_model_matches_simulation():
     position_lag = belief.position_lag_cov
     assert position_lag is not None
     np.testing.assert_allclose(position_lag, belief.lag_cov[:, :2, :2])
-
-
-def uncertain_unicycle() -> tuple[Unicycle, Uncertainty]:
-    """A unicycle with process, control and parameter noise (both parameters uncertain)."""
-    unc = uncertainty(
-        3,
-        2,
-        mean0=np.array([0.0, 0.0, 0.3]),
-        cov0=np.diag([0.01, 0.02, 0.01]),
-        process_noise=np.diag([1e-4, 1e-4, 3e-4]),
-        control_noise=np.diag([0.01, 0.004]),
-        parameter_mean=np.ones(2),
-        parameter_cov=np.diag([0.04, 0.01]),
-    )
-    return Unicycle(dt=0.1), unc
 
 
 def test_lag_covariance_of_the_unicycle_is_the_linearized_product():
@@ -513,7 +439,7 @@ def _grid_pass(rng, steps=16):
     return model, unc, controls
 
 
-def _grid_trajectory_mc(model, unc, controls, grid, shape, count, rng):
+def _gridpoint_trajectory_mc(model, unc, controls, grid, shape, count, rng):
     """Mean and standard error of P(collision | path) (exact per path, cells drawn
     once: ``p_collision_given_path``) over simulated whole trajectories."""
     x = rng.multivariate_normal(unc.mean0, unc.cov0, size=count)
@@ -540,7 +466,7 @@ def test_grid_chain_bound_is_above_whole_trajectory_monte_carlo(seed, robot):
     shape = ROBOTS[robot]
     belief = propagate(model, unc, controls)
     (bound,) = tb.grid_chain_bounds(grid, shape, [belief], robot_turns=False)
-    p, se = _grid_trajectory_mc(model, unc, controls, grid, shape, 20_000, rng)
+    p, se = _gridpoint_trajectory_mc(model, unc, controls, grid, shape, 20_000, rng)
     assert bound >= p - 4.5 * se, (bound, p, se)
     assert 0.0 <= bound <= 1.0
 
@@ -562,7 +488,7 @@ def test_grid_chain_bound_of_a_pass_along_a_wall_counts_the_wall_once():
     shape = Circle(0.15)
     belief = propagate(model, unc, controls)
     (bound,) = tb.grid_chain_bounds(grid, shape, [belief], robot_turns=False)
-    p_mc, se = _grid_trajectory_mc(
+    p_mc, se = _gridpoint_trajectory_mc(
         model, unc, controls, grid, shape, 40_000, np.random.default_rng(9)
     )
     per_state = gaussian_bounds(grid, shape, belief.position_mean, belief.position_cov)[0]

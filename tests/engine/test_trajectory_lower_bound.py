@@ -19,9 +19,9 @@ from occrisk_service.engine.propagation import Belief, position_cross_covs, prop
 from occrisk_service.engine.shapes import Circle
 
 from ..conftest import assert_within_se, uncertainty
-from .test_trajectory_bound import (
-    _point_scenario,
-    _trajectory_mc,
+from .trajectories import (
+    point_scenario,
+    point_trajectory_mc,
     simulated_linear_model,
     uncertain_unicycle,
 )
@@ -203,6 +203,33 @@ def test_cross_covariances_of_the_unicycle_compose_its_steps():
     np.testing.assert_allclose(cross, belief.lag_cov[:, :2, :2], rtol=1e-12, atol=1e-18)
 
 
+def test_cross_covariances_of_any_index_pattern_match_a_pair_by_pair_product():
+    """Repeated, unsorted and equal indices, up to T, at once: each pair equals its own
+    product Phi(t, s) Sigma_s of the belief's transitions, formed pair by pair."""
+    model, unc = uncertain_unicycle()
+    steps = 30
+    controls = np.column_stack([np.ones(steps), 0.4 * np.cos(np.arange(steps))])
+    belief = propagate(model, unc, controls)
+    assert belief.transition is not None
+    n, p = 3, unc.parameter_mean.size
+    rng = np.random.default_rng(2)
+    t = rng.integers(0, steps + 1, 40)
+    s = np.minimum(t, rng.integers(0, steps + 1, 40))
+    s[:3], t[:3] = [5, 5, 30], [5, 9, 30]
+    cross, known = position_cross_covs(belief, s, t)
+    assert known.all()
+    for k in range(s.size):
+        phi = np.eye(n + p)[:n]
+        for step in range(s[k], t[k]):
+            f = np.eye(n + p)
+            f[:n] = belief.transition[step]
+            phi = f[:n] @ np.vstack([phi, np.eye(n + p)[n:]])
+        sigma = np.vstack([belief.cov[s[k]], belief.parameter_cross_cov[s[k]].T])
+        np.testing.assert_allclose(cross[k], (phi @ sigma)[:2, :2], rtol=1e-10, atol=1e-15)
+    with pytest.raises(ValueError, match="integer"):
+        position_cross_covs(belief, np.array([1.0]), np.array([2.0]))
+
+
 def test_cross_covariances_without_transitions_are_known_only_for_neighbours():
     belief = propagate(PointModel(dt=0.1), uncertainty(2, 2), np.ones((4, 2)))
     bare = Belief(belief.mean, belief.cov, belief.parameter_cross_cov, True, lag_cov=belief.lag_cov)
@@ -233,11 +260,11 @@ def test_pairwise_lower_bound_is_below_whole_trajectory_monte_carlo(seed):
     """Linear model (the Gaussian belief is exact): the bound <= the probability of any
     collision from simulated whole trajectories (4.5 SE), and >= the largest state's."""
     rng = np.random.default_rng(300 + seed)
-    model, unc, controls, obs = _point_scenario(rng, 2 + seed % 3, steps=20)
+    model, unc, controls, obs = point_scenario(rng, 2 + seed % 3, steps=20)
     robot = Circle(0.2)
     found, single = _pairwise(model, unc, controls, obs, robot)
     count = 100_000
-    p = _trajectory_mc(model, unc, controls, obs, robot.radius, count, rng)
+    p = point_trajectory_mc(model, unc, controls, obs, robot.radius, count, rng)
     se = np.sqrt(max(p, 1.0 / count) * (1.0 - p) / count)
     assert single <= found.value <= p + 4.5 * se, (single, found.value, p)
 
@@ -267,7 +294,9 @@ def test_a_slalom_past_five_people_gets_a_lower_bound_far_above_any_single_state
     robot = Circle(0.25)
     found, single = _pairwise(model, unc, controls, obs, robot)
     count = 100_000
-    p = _trajectory_mc(model, unc, controls, obs, robot.radius, count, np.random.default_rng(9))
+    p = point_trajectory_mc(
+        model, unc, controls, obs, robot.radius, count, np.random.default_rng(9)
+    )
     se = np.sqrt(p * (1.0 - p) / count)
     assert found.value <= p + 4.5 * se
     assert found.value > 2.5 * single
@@ -291,7 +320,9 @@ def test_an_uncertain_obstacle_passed_closely_counts_its_centre_once():
     robot = Circle(0.1)
     found, single = _pairwise(model, unc, controls, obs, robot)
     count = 200_000
-    p = _trajectory_mc(model, unc, controls, obs, robot.radius, count, np.random.default_rng(1))
+    p = point_trajectory_mc(
+        model, unc, controls, obs, robot.radius, count, np.random.default_rng(1)
+    )
     se = np.sqrt(p * (1.0 - p) / count)
     assert single <= found.value <= p + 4.5 * se, (single, found.value, p)
 

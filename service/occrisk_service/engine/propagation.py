@@ -229,7 +229,10 @@ def position_cross_covs(
         Cov(p_t, p_s) (m^2); zeros where unknown.
     known : bool array (N,)
     """
-    s, t = np.asarray(earlier, dtype=np.intp), np.asarray(later, dtype=np.intp)
+    s, t = np.asarray(earlier), np.asarray(later)
+    if not (np.issubdtype(s.dtype, np.integer) and np.issubdtype(t.dtype, np.integer)):
+        raise ValueError("earlier and later must be integer state indices")
+    s, t = s.astype(np.intp), t.astype(np.intp)
     if s.shape != t.shape or s.ndim != 1 or np.any(s > t) or np.any(s < 0):
         raise ValueError("earlier and later must be (N,) state indices with earlier <= later")
     if np.any(t >= belief.mean.shape[0]):
@@ -254,8 +257,11 @@ def position_cross_covs(
     phi = np.zeros((starts.size, n, n + p))
     phi[:, :, :n] = np.eye(n)
     first, last = int(starts[0]), int(t[todo].max())
+    # A start stays active from its s to the last t asked of it.
+    ends = np.zeros(starts.size, dtype=np.intp)
+    np.maximum.at(ends, np.searchsorted(starts, s[todo]), t[todo])
     for step in range(first, last):
-        active = starts <= step
+        active = (starts <= step) & (ends > step)
         # Phi(step + 1, s) = F_step Phi(step, s): [A Phi_xx, A Phi_xtheta + P].
         a, b = trans[step, :, :n], trans[step, :, n:]
         new_xx = a @ phi[active, :, :n]
