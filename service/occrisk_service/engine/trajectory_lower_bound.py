@@ -345,7 +345,8 @@ def pairwise_lower_bound(
     Returns
     -------
     LowerBound
-        ``events`` index the pool as (obstacle, state) pairs flattened k * (T+1) + t.
+        The bound (0.0 with no ``events`` when none was formed) and its events as
+        k * (T+1) + t (obstacle k, state t).
     """
     states = belief.mean.shape[0]
     pool = _pool(obstacles, lower_terms, states)
