@@ -51,10 +51,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import special
 
 from .disc import p_disc
 from .gaussian import regression
+from .grid.bounds import _interval_mass
 from .obstacles import Obstacle
 from .propagation import Belief, position_cross_covs
 from .region import p_convex_polygons
@@ -130,6 +130,7 @@ def _cells() -> FloatArray:
 
 
 _UNIT_CELLS = _cells()
+_UNIT_REACH = float(np.max(np.hypot(_UNIT_CELLS[..., 0], _UNIT_CELLS[..., 1])))  # vertex radius
 
 
 def pair_upper_bounds(
@@ -204,7 +205,7 @@ def _conditioned(
         ],
         axis=-1,
     )  # (N, Q, 4, 2)
-    reach = np.hypot(*m0.T) + cover * float(np.max(np.hypot(*_UNIT_CELLS.reshape(-1, 2).T)))
+    reach = np.hypot(*m0.T) + cover * _UNIT_REACH
     reg = regression(m0, s0, m1, s1, c, reach)
     good = np.flatnonzero(reg.usable)
     if good.size == 0:
@@ -247,11 +248,8 @@ def _strip_bound(mean: FloatArray, cov: FloatArray, radius: FloatArray) -> Float
     safe = np.where(dist > 0.0, dist, 1.0)
     nx, ny = np.where(dist > 0.0, mean[..., 0] / safe, 1.0), mean[..., 1] / safe
     var = nx * nx * cov[..., 0, 0] + 2.0 * nx * ny * cov[..., 0, 1] + ny * ny * cov[..., 1, 1]
-    sd = np.sqrt(np.maximum(var, 0.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        hi = special.ndtr((radius - dist) / sd)
-        lo = special.ndtr((-radius - dist) / sd)
-    strip = np.where(sd > 0.0, hi - lo, (dist <= radius).astype(float))
+    # n . u ~ N(|mean|, sd^2): the grid bounds' tail-safe, ulp-widened interval mass.
+    strip = _interval_mass(-radius - dist, radius - dist, np.sqrt(np.maximum(var, 0.0)))
     return np.minimum(strip * (1.0 + 1e-12) + 1e-15, 1.0)
 
 
@@ -373,17 +371,19 @@ def pairwise_lower_bound(
         second = np.where(t[a] <= t[b], b, a)
         cross, known = position_cross_covs(belief, t[first], t[second])
         same = k[first] == k[second]
-        for n in np.flatnonzero(same):
-            cross[n] = cross[n] + obstacles[int(k[first[n]])].cov
+        # The same obstacle's centre is drawn once: its covariance joins the cross term.
+        centre_cov = np.array([o.cov for o in obstacles])
+        cross[same] += centre_cov[k[first[same]]]
         rho = np.array([bounding_radius(robot_shape) + bounding_radius(o.shape) for o in obstacles])
+        means, covs = np.asarray(relative_means), np.asarray(relative_covs)  # (K, T+1, ...)
         kn = np.flatnonzero(known)
         if kn.size:
             f, s = first[kn], second[kn]
             bound = pair_upper_bounds(
-                np.array([relative_means[k[x]][t[x]] for x in f]),
-                np.array([relative_covs[k[x]][t[x]] for x in f]),
-                np.array([relative_means[k[x]][t[x]] for x in s]),
-                np.array([relative_covs[k[x]][t[x]] for x in s]),
+                means[k[f], t[f]],
+                covs[k[f], t[f]],
+                means[k[s], t[s]],
+                covs[k[s], t[s]],
                 cross[kn],
                 rho[k[f]],
                 rho[k[s]],
